@@ -1,0 +1,435 @@
+"""Every payload that travels between mavline services, and its msgpack wire form.
+
+World frame: ENU. x forward at the start pose, y left, z up; yaw counter-clockwise positive (radians).
+Body frame for velocity commands: yaw-aligned (x forward along the heading, y left, z up).
+Image frame: pixels, origin top-left, x to the right, y down.
+Times: ``stamp_ns`` is simulation time in nanoseconds since the simulator started.
+
+Each message is a frozen dataclass with ``encode() -> bytes`` and ``decode(bytes) -> message``. On the wire a
+message is a msgpack map holding the fields below plus ``"v": SCHEMA_VERSION``. ``decode`` checks the version, every
+field's type, that numbers are finite, that enumerations hold a known value and that an image's data length equals
+``width * height * 3``; anything else raises :class:`MessageError`, the one error type a decoder raises.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Self
+
+import msgpack
+import numpy as np
+
+SCHEMA_VERSION = 1
+ENCODING = "application/msgpack"  # Zenoh encoding string put on every sample
+
+# Bounds that no valid message exceeds; they keep a hostile sender from making a consumer allocate gigabytes.
+MAX_IMAGE_SIDE_PX = 4096
+
+
+class MessageError(ValueError):
+    """A payload that is not a valid message of the expected type."""
+
+
+class Phase(enum.StrEnum):
+    """Flight phase reported by the simulator."""
+
+    TAKEOFF = "takeoff"  # climbing to the target altitude
+    FOLLOW = "follow"  # at altitude, tracking cmd_vel
+    HOVER = "hover"  # holding position (failsafe, or waiting to land)
+    LANDING = "landing"  # descending
+    LANDED = "landed"  # on the floor, rotors idle: the flight is over
+    CRASHED = "crashed"  # hit an obstacle or the floor hard: the flight is over
+
+
+class Command(enum.StrEnum):
+    """What the detector tells the navigator to do (the paper's four directions plus the end of the line)."""
+
+    FORWARD = "forward"  # line centred: fly forward
+    LEFT = "left"  # line left of centre: yaw left
+    RIGHT = "right"  # line right of centre: yaw right
+    SEARCH = "search"  # line lost: hover and look for it
+    END = "end"  # line runs out ahead: end of the route
+
+
+class Request(enum.StrEnum):
+    """Requests to the simulator's flight manager."""
+
+    LAND = "land"
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Field checks. Each takes the raw decoded value and returns the typed value or raises MessageError.
+
+
+def _int(value: Any, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise MessageError(f"{name}: expected int, got {type(value).__name__}")
+    if not -(2**63) <= value < 2**64:
+        raise MessageError(f"{name}: {value} out of range")
+    return value
+
+
+def _uint(value: Any, name: str) -> int:
+    value = _int(value, name)
+    if value < 0:
+        raise MessageError(f"{name}: expected >= 0, got {value}")
+    return value
+
+
+def _float(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise MessageError(f"{name}: expected number, got {type(value).__name__}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise MessageError(f"{name}: not finite ({value})")
+    return value
+
+
+def _bool(value: Any, name: str) -> bool:
+    if not isinstance(value, bool):
+        raise MessageError(f"{name}: expected bool, got {type(value).__name__}")
+    return value
+
+
+def _str(value: Any, name: str) -> str:
+    if not isinstance(value, str):
+        raise MessageError(f"{name}: expected str, got {type(value).__name__}")
+    return value
+
+
+def _bytes(value: Any, name: str) -> bytes:
+    if not isinstance(value, (bytes, bytearray)):
+        raise MessageError(f"{name}: expected bytes, got {type(value).__name__}")
+    return bytes(value)
+
+
+def _vec(n: int):
+    def check(value: Any, name: str) -> tuple[float, ...]:
+        if not isinstance(value, (list, tuple)) or len(value) != n:
+            raise MessageError(f"{name}: expected a list of {n} numbers")
+        return tuple(_float(item, f"{name}[{i}]") for i, item in enumerate(value))
+
+    return check
+
+
+def _optional(check):
+    def optional_check(value: Any, name: str) -> Any:
+        return None if value is None else check(value, name)
+
+    return optional_check
+
+
+def _enum(enum_type: type[enum.StrEnum]):
+    def check(value: Any, name: str) -> enum.StrEnum:
+        try:
+            return enum_type(_str(value, name))
+        except ValueError:
+            raise MessageError(f"{name}: unknown value {value!r}") from None
+
+    return check
+
+
+def _rates(value: Any, name: str) -> dict[str, float]:
+    if not isinstance(value, dict):
+        raise MessageError(f"{name}: expected a map")
+    return {_str(k, f"{name} key"): _float(v, f"{name}[{k}]") for k, v in value.items()}
+
+
+def _counts(value: Any, name: str) -> dict[str, int]:
+    if not isinstance(value, dict):
+        raise MessageError(f"{name}: expected a map")
+    return {_str(k, f"{name} key"): _uint(v, f"{name}[{k}]") for k, v in value.items()}
+
+
+def _wire(value: Any) -> Any:
+    """A field value in msgpack-friendly form."""
+    if isinstance(value, enum.Enum):
+        return value.value
+    if isinstance(value, tuple):
+        return list(value)
+    return value
+
+
+class Message:
+    """Base of every message: msgpack encoding, decoding and validation driven by ``CHECKS``."""
+
+    CHECKS: ClassVar[dict[str, Any]]
+
+    def __post_init__(self) -> None:
+        # Validate on construction too, so a producer cannot publish what a consumer would reject.
+        for name, check in self.CHECKS.items():
+            object.__setattr__(self, name, check(_wire(getattr(self, name)), f"{type(self).__name__}.{name}"))
+        self._validate()
+
+    def _validate(self) -> None:
+        """Checks that span several fields; override where needed."""
+
+    def to_wire(self) -> dict[str, Any]:
+        wire = {"v": SCHEMA_VERSION}
+        for f in dataclasses.fields(self):
+            wire[f.name] = _wire(getattr(self, f.name))
+        return wire
+
+    def encode(self) -> bytes:
+        return msgpack.packb(self.to_wire(), use_bin_type=True)
+
+    @classmethod
+    def from_wire(cls, wire: Any) -> Self:
+        if not isinstance(wire, dict):
+            raise MessageError(f"{cls.__name__}: expected a map, got {type(wire).__name__}")
+        version = wire.get("v")
+        if version != SCHEMA_VERSION:
+            raise MessageError(f"{cls.__name__}: schema version {version!r}, expected {SCHEMA_VERSION}")
+        missing = [name for name in cls.CHECKS if name not in wire]
+        if missing:
+            raise MessageError(f"{cls.__name__}: missing field(s) {', '.join(missing)}")
+        try:
+            return cls(**{name: wire[name] for name in cls.CHECKS})
+        except MessageError:
+            raise
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise MessageError(f"{cls.__name__}: {exc}") from None
+
+    @classmethod
+    def decode(cls, payload: bytes) -> Self:
+        try:
+            wire = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+        except Exception as exc:  # msgpack raises several unrelated types for bad input
+            raise MessageError(f"{cls.__name__}: not msgpack ({type(exc).__name__})") from None
+        return cls.from_wire(wire)
+
+
+@dataclass(frozen=True, eq=False)
+class CameraImage(Message):
+    """One onboard camera frame.
+
+    seq: frame number from 0; stamp_ns: sim time of capture; width, height: pixels; encoding: always ``bgr8``;
+    data: row-major height x width x 3 bytes, BGR; hfov_deg: horizontal field of view (degrees);
+    pitch_deg: camera mount pitch below the horizontal (degrees, 90 = straight down).
+    """
+
+    seq: int
+    stamp_ns: int
+    width: int
+    height: int
+    encoding: str
+    data: bytes
+    hfov_deg: float
+    pitch_deg: float
+
+    CHECKS: ClassVar[dict[str, Any]] = {
+        "seq": _uint,
+        "stamp_ns": _uint,
+        "width": _uint,
+        "height": _uint,
+        "encoding": _str,
+        "data": _bytes,
+        "hfov_deg": _float,
+        "pitch_deg": _float,
+    }
+
+    def _validate(self) -> None:
+        if self.encoding != "bgr8":
+            raise MessageError(f"CameraImage.encoding: {self.encoding!r}, only 'bgr8' is supported")
+        if not (0 < self.width <= MAX_IMAGE_SIDE_PX and 0 < self.height <= MAX_IMAGE_SIDE_PX):
+            raise MessageError(f"CameraImage: size {self.width}x{self.height} outside 1..{MAX_IMAGE_SIDE_PX}")
+        if len(self.data) != self.width * self.height * 3:
+            raise MessageError(
+                f"CameraImage.data: {len(self.data)} bytes, expected {self.width}*{self.height}*3 = "
+                f"{self.width * self.height * 3}"
+            )
+        if not 0.0 < self.hfov_deg < 180.0:
+            raise MessageError(f"CameraImage.hfov_deg: {self.hfov_deg} outside (0, 180)")
+
+    @classmethod
+    def from_array(cls, seq: int, stamp_ns: int, image_bgr: np.ndarray, hfov_deg: float, pitch_deg: float) -> Self:
+        """Wrap an (H, W, 3) uint8 BGR array."""
+        height, width = image_bgr.shape[:2]
+        return cls(seq, stamp_ns, width, height, "bgr8", np.ascontiguousarray(image_bgr, np.uint8).tobytes(),
+                   hfov_deg, pitch_deg)
+
+    def to_array(self) -> np.ndarray:
+        """The frame as a read-only (H, W, 3) uint8 BGR array (no copy)."""
+        return np.frombuffer(self.data, np.uint8).reshape(self.height, self.width, 3)
+
+
+@dataclass(frozen=True)
+class VehicleState(Message):
+    """Ground-truth state of the vehicle from the simulator (world frame, ENU).
+
+    position: [x, y, z] m; velocity: [vx, vy, vz] m/s; rpy: [roll, pitch, yaw] rad; yaw_rate: rad/s (+ = left).
+    """
+
+    seq: int
+    stamp_ns: int
+    position: tuple[float, float, float]
+    velocity: tuple[float, float, float]
+    rpy: tuple[float, float, float]
+    yaw_rate: float
+    phase: Phase
+
+    CHECKS: ClassVar[dict[str, Any]] = {
+        "seq": _uint,
+        "stamp_ns": _uint,
+        "position": _vec(3),
+        "velocity": _vec(3),
+        "rpy": _vec(3),
+        "yaw_rate": _float,
+        "phase": _enum(Phase),
+    }
+
+
+@dataclass(frozen=True)
+class LineDetection(Message):
+    """What the detector saw in one frame (image frame, pixels).
+
+    frame_seq/stamp_ns: those of the camera frame; found: a line was seen or is still being predicted;
+    raw: centroid [cx, cy] of this frame's Hough segments, or None; filtered: Kalman estimate [cx, cy], or None when
+    lost; angle_deg: direction of the line from the image's vertical axis, + = leaning right at the top, or None;
+    segments: number of Hough segments; width/height: image size; proc_ms: processing time of this frame.
+    """
+
+    seq: int
+    frame_seq: int
+    stamp_ns: int
+    found: bool
+    raw: tuple[float, float] | None
+    filtered: tuple[float, float] | None
+    angle_deg: float | None
+    segments: int
+    width: int
+    height: int
+    proc_ms: float
+
+    CHECKS: ClassVar[dict[str, Any]] = {
+        "seq": _uint,
+        "frame_seq": _uint,
+        "stamp_ns": _uint,
+        "found": _bool,
+        "raw": _optional(_vec(2)),
+        "filtered": _optional(_vec(2)),
+        "angle_deg": _optional(_float),
+        "segments": _uint,
+        "width": _uint,
+        "height": _uint,
+        "proc_ms": _float,
+    }
+
+
+@dataclass(frozen=True)
+class Direction(Message):
+    """The detector's decision for one frame."""
+
+    seq: int
+    frame_seq: int
+    stamp_ns: int
+    command: Command
+
+    CHECKS: ClassVar[dict[str, Any]] = {
+        "seq": _uint,
+        "frame_seq": _uint,
+        "stamp_ns": _uint,
+        "command": _enum(Command),
+    }
+
+
+@dataclass(frozen=True)
+class VelocityCommand(Message):
+    """Velocity set-point for the vehicle, like PX4 offboard velocity mode.
+
+    vx, vy, vz: m/s in the yaw-aligned body frame (x forward, y left, z up); vz = 0 holds the target altitude;
+    yaw_rate: rad/s, + = left (counter-clockwise). frame_seq: the camera frame this command answers.
+    """
+
+    seq: int
+    frame_seq: int
+    stamp_ns: int
+    vx: float
+    vy: float
+    vz: float
+    yaw_rate: float
+
+    CHECKS: ClassVar[dict[str, Any]] = {
+        "seq": _uint,
+        "frame_seq": _uint,
+        "stamp_ns": _uint,
+        "vx": _float,
+        "vy": _float,
+        "vz": _float,
+        "yaw_rate": _float,
+    }
+
+    # Magnitudes no sane command exceeds; the simulator clamps to the vehicle's own (smaller) limits as well.
+    MAX_SPEED_MPS: ClassVar[float] = 5.0
+    MAX_YAW_RATE_RPS: ClassVar[float] = 3.0
+
+    def _validate(self) -> None:
+        for name in ("vx", "vy", "vz"):
+            if abs(getattr(self, name)) > self.MAX_SPEED_MPS:
+                raise MessageError(f"VelocityCommand.{name}: |{getattr(self, name)}| > {self.MAX_SPEED_MPS} m/s")
+        if abs(self.yaw_rate) > self.MAX_YAW_RATE_RPS:
+            raise MessageError(f"VelocityCommand.yaw_rate: |{self.yaw_rate}| > {self.MAX_YAW_RATE_RPS} rad/s")
+
+
+@dataclass(frozen=True)
+class FlightRequest(Message):
+    """A request to the simulator's flight manager (e.g. land), with a human-readable reason."""
+
+    seq: int
+    stamp_ns: int
+    request: Request
+    reason: str
+
+    CHECKS: ClassVar[dict[str, Any]] = {
+        "seq": _uint,
+        "stamp_ns": _uint,
+        "request": _enum(Request),
+        "reason": _str,
+    }
+
+
+@dataclass(frozen=True)
+class MonitorStats(Message):
+    """The monitor's 1 Hz summary.
+
+    rates_hz: topic name -> messages per second of wall time over the sliding window; sim_rates_hz: the same per
+    second of sim time; altitude_m: height above the floor; xte_m: cross-track error to the route (m, None before the
+    first state); progress_m: distance flown along the route; progress_pct: of the whole run (laps included);
+    invalid: topic name -> messages dropped by the monitor as invalid so far.
+    """
+
+    stamp_ns: int
+    rates_hz: dict[str, float]
+    sim_rates_hz: dict[str, float]
+    altitude_m: float | None
+    xte_m: float | None
+    progress_m: float
+    progress_pct: float
+    phase: str
+    invalid: dict[str, int] = field(default_factory=dict)
+
+    CHECKS: ClassVar[dict[str, Any]] = {
+        "stamp_ns": _uint,
+        "rates_hz": _rates,
+        "sim_rates_hz": _rates,
+        "altitude_m": _optional(_float),
+        "xte_m": _optional(_float),
+        "progress_m": _float,
+        "progress_pct": _float,
+        "phase": _str,
+        "invalid": _counts,
+    }
+
+
+ALL_MESSAGES: tuple[type[Message], ...] = (
+    CameraImage,
+    VehicleState,
+    LineDetection,
+    Direction,
+    VelocityCommand,
+    FlightRequest,
+    MonitorStats,
+)

@@ -1,0 +1,289 @@
+"""The thin Zenoh shell every service runs inside: session, liveliness token, inbox, publishers, clean shutdown.
+
+A service's ``shell.py`` looks like this::
+
+    def run(node: Node, settings: DetectorSettings) -> int:
+        frames = node.subscribe(topics.CAMERA_IMAGE, latest_only=True)
+        line_pub = node.publisher(topics.LINE)
+        while node.running:
+            item = node.inbox.get(timeout_s=0.1)
+            ...
+
+    def main(argv=None) -> int:
+        return service_main("detector", DetectorSettings, run, argv, defaults_file=DEFAULTS)
+
+Zenoh calls our subscriber callbacks on its own threads. Those callbacks only store the sample in the
+:class:`Inbox`; all decoding and every Zenoh call happen on the service's main thread, as the Zenoh docs require.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import logging
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypeVar
+
+import zenoh
+
+from common import config, topics
+from common.messages import ENCODING, Message, MessageError
+from common.topics import Topic
+
+log = logging.getLogger(__name__)
+
+Settings = TypeVar("Settings")
+M = TypeVar("M", bound=Message)
+
+INVALID_LOG_INTERVAL_S = 1.0
+
+
+def setup_logging(level: str, service: str) -> None:
+    """One line per event on stderr, with the service name."""
+    logging.basicConfig(
+        level=getattr(logging, level, logging.INFO),
+        format=f"%(asctime)s %(levelname).1s {service}: %(message)s",
+        datefmt="%H:%M:%S",
+        stream=sys.stderr,
+        force=True,
+    )
+
+
+@dataclass
+class Received:
+    """One sample taken from the inbox: which subscription it came from, its key and its payload."""
+
+    name: str
+    key: str
+    payload: bytes
+
+
+class Inbox:
+    """Thread-safe mailbox fed by Zenoh callbacks.
+
+    Ordinary subscriptions queue every sample (bounded); ``latest_only`` subscriptions keep just the newest sample,
+    like ``zenoh.handlers.RingChannel(1)``, so a slow consumer never works through a backlog of camera frames.
+    """
+
+    def __init__(self, fifo_limit: int = 1000) -> None:
+        self._cond = threading.Condition()
+        self._fifo: collections.deque[tuple[str, Any]] = collections.deque(maxlen=fifo_limit)
+        self._latest: dict[str, Any] = {}
+        self._closed = False
+
+    def put(self, name: str, sample: Any, latest_only: bool) -> None:
+        with self._cond:
+            if latest_only:
+                self._latest[name] = sample
+            else:
+                self._fifo.append((name, sample))
+            self._cond.notify()
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    def get(self, timeout_s: float | None = None) -> Received | None:
+        """The next sample (queued ones first, then the newest of each latest-only stream), or None on timeout."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        with self._cond:
+            while not self._fifo and not self._latest and not self._closed:
+                remaining = None if deadline is None else deadline - time.monotonic()
+                if remaining is not None and remaining <= 0:
+                    return None
+                self._cond.wait(remaining)
+            if self._fifo:
+                name, sample = self._fifo.popleft()
+            elif self._latest:
+                name = next(iter(self._latest))
+                sample = self._latest.pop(name)
+            else:
+                return None
+        return Received(name, str(sample.key_expr), sample.payload.to_bytes())
+
+
+class Publisher:
+    """Publishes messages of one topic."""
+
+    def __init__(self, session: zenoh.Session, topic: Topic, vehicle_id: str, reliable: bool) -> None:
+        self.topic = topic
+        congestion = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
+        self._publisher = session.declare_publisher(
+            topic.key(vehicle_id), encoding=zenoh.Encoding(ENCODING), congestion_control=congestion
+        )
+
+    def put(self, message: Message) -> None:
+        if not isinstance(message, self.topic.message):
+            raise TypeError(f"{self.topic.name} carries {self.topic.message.__name__}, not {type(message).__name__}")
+        self._publisher.put(message.encode())
+
+    @property
+    def has_subscribers(self) -> bool:
+        return self._publisher.matching_status.matching
+
+    def undeclare(self) -> None:
+        self._publisher.undeclare()
+
+
+class InvalidCounter:
+    """Counts invalid messages per topic and logs them at most once a second per topic."""
+
+    def __init__(self) -> None:
+        self.counts: dict[str, int] = collections.defaultdict(int)
+        self._last_log: dict[str, float] = {}
+        self._unlogged: dict[str, int] = collections.defaultdict(int)
+
+    def record(self, topic_name: str, error: Exception) -> None:
+        self.counts[topic_name] += 1
+        self._unlogged[topic_name] += 1
+        now = time.monotonic()
+        if now - self._last_log.get(topic_name, -1e9) >= INVALID_LOG_INTERVAL_S:
+            log.warning("dropped %d invalid %s message(s): %s", self._unlogged[topic_name], topic_name, error)
+            self._last_log[topic_name] = now
+            self._unlogged[topic_name] = 0
+
+
+class Node:
+    """A service's connection to the mavline network (use as a context manager)."""
+
+    def __init__(self, service: str, common: config.CommonSettings) -> None:
+        if service not in topics.SERVICES:
+            raise ValueError(f"unknown service {service!r}")
+        self.service = service
+        self.vehicle_id = common.vehicle_id
+        self.common = common
+        self.inbox = Inbox()
+        self.invalid = InvalidCounter()
+        self.session: zenoh.Session | None = None
+        self._stop = threading.Event()
+        self._subscribers: list[Any] = []
+        self._token: Any = None
+
+    # -- lifecycle -------------------------------------------------------------------------------------------
+    def __enter__(self) -> Node:
+        zenoh_config = config.build_zenoh_config(self.common.zenoh)
+        try:
+            self.session = zenoh.open(zenoh_config)
+        except zenoh.ZError as exc:
+            raise config.ConfigError(f"cannot open the Zenoh session: {exc}") from None
+        self._token = self.session.liveliness().declare_token(topics.alive_key(self.vehicle_id, self.service))
+        log.info("joined Zenoh as %s (zid %s), vehicle %s", self.common.zenoh.mode, self.session.info.zid(),
+                 self.vehicle_id)
+        return self
+
+    def __exit__(self, *exc_info: Any) -> None:
+        self.stop()
+        self.inbox.close()
+        if self.session is not None:
+            try:
+                if self._token is not None:
+                    self._token.undeclare()
+                for subscriber in self._subscribers:
+                    subscriber.undeclare()
+            except zenoh.ZError:
+                pass
+            self.session.close()
+            self.session = None
+        log.info("stopped")
+
+    @property
+    def running(self) -> bool:
+        return not self._stop.is_set()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.inbox.close()
+
+    def wait(self, seconds: float) -> bool:
+        """Sleep up to ``seconds``; returns False as soon as the node is stopping."""
+        return not self._stop.wait(seconds)
+
+    # -- I/O -----------------------------------------------------------------------------------------------
+    def publisher(self, topic: Topic, reliable: bool = True) -> Publisher:
+        assert self.session is not None, "use Node as a context manager"
+        return Publisher(self.session, topic, self.vehicle_id, reliable)
+
+    def subscribe(self, topic: Topic, latest_only: bool = False, vehicle_id: str | None = None) -> str:
+        """Deliver ``topic`` into the inbox under the topic's name; returns that name."""
+        return self.subscribe_key(topic.name, topic.key(vehicle_id or self.vehicle_id), latest_only)
+
+    def subscribe_key(self, name: str, key_expr: str, latest_only: bool = False) -> str:
+        assert self.session is not None, "use Node as a context manager"
+        inbox = self.inbox
+        subscriber = self.session.declare_subscriber(
+            key_expr, lambda sample: inbox.put(name, sample, latest_only)
+        )
+        self._subscribers.append(subscriber)
+        return name
+
+    def subscribe_liveliness(self, name: str, key_expr: str) -> str:
+        """Liveliness changes (PUT = appeared, DELETE = gone) into the inbox, existing tokens included."""
+        assert self.session is not None, "use Node as a context manager"
+        inbox = self.inbox
+        subscriber = self.session.liveliness().declare_subscriber(
+            key_expr, lambda sample: inbox.put(name, _LivelinessSample(sample), False), history=True
+        )
+        self._subscribers.append(subscriber)
+        return name
+
+    def decode(self, topic: Topic, received: Received) -> Message | None:
+        """The message in ``received``, or None (counted and logged) if it is invalid."""
+        try:
+            return topic.message.decode(received.payload)
+        except MessageError as exc:
+            self.invalid.record(topic.name, exc)
+            return None
+
+
+class _LivelinessSample:
+    """Adapts a liveliness sample to the inbox: payload is b"+" when a token appears and b"-" when it goes."""
+
+    def __init__(self, sample: zenoh.Sample) -> None:
+        self.key_expr = sample.key_expr
+        self.payload = zenoh.ZBytes(b"+" if sample.kind == zenoh.SampleKind.PUT else b"-")
+
+
+def service_main(
+    service: str,
+    settings_cls: type[Settings],
+    run: Callable[[Node, Settings], int | None],
+    argv: Sequence[str] | None = None,
+    defaults_file: Path | None = None,
+    description: str | None = None,
+) -> int:
+    """Parse the command line, load the settings, join Zenoh and call ``run``; returns the exit code.
+
+    Configuration errors print one line and return 2; Ctrl-C and SIGTERM stop the service cleanly (exit 0).
+    """
+    parser = argparse.ArgumentParser(prog=f"mavline {service.replace('_', '-')}", description=description)
+    config.add_common_arguments(parser)
+    config.add_settings_arguments(parser, settings_cls)
+    args = parser.parse_args(argv)
+    try:
+        common = config.load_common(args)
+        settings = config.load_settings(settings_cls, service, args, defaults_file=defaults_file)
+    except config.ConfigError as exc:
+        print(f"mavline {service}: error: {exc}", file=sys.stderr)
+        return 2
+    setup_logging(common.log_level, service)
+    log.info("settings: %s", config.describe(settings))
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        with Node(service, common) as node:
+            try:
+                return run(node, settings) or 0
+            except KeyboardInterrupt:
+                return 0
+    except KeyboardInterrupt:
+        return 0
+    except config.ConfigError as exc:
+        log.error("%s", exc)
+        print(f"mavline {service}: error: {exc}", file=sys.stderr)
+        return 2
