@@ -143,6 +143,8 @@ class RouteFollower:
         route = self.route
         if self.progress_m is None:
             s, xte = route.project(xy)
+            if route.closed and s > route.length_m - self.behind_m:
+                s -= route.length_m  # just behind the seam of a loop: start the count there, not a lap ahead
             self.progress_m = s
             return s, xte
         last = self.progress_m
