@@ -1,0 +1,128 @@
+"""The one config loader: precedence, conversion, and one-line errors."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+from common import config
+
+
+@dataclass(frozen=True)
+class ExampleSettings:
+    rate_hz: float = 30.0
+    size_px: int = 320
+    name: str = "env1"
+    enabled: bool = False
+    hsv_low: tuple[int, int, int] = (18, 94, 140)
+    timeout_s: float | None = None
+    note: str = field(default="x", metadata={"help": "free text"})
+
+    def validate(self) -> None:
+        if self.rate_hz <= 0:
+            raise ValueError(f"rate_hz must be > 0, got {self.rate_hz}")
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    config.add_common_arguments(parser)
+    config.add_settings_arguments(parser, ExampleSettings)
+    return parser.parse_args(argv)
+
+
+def test_defaults() -> None:
+    settings = config.load_settings(ExampleSettings, "example", parse([]), env={})
+    assert settings == ExampleSettings()
+
+
+def test_precedence_yaml_env_cli(tmp_path: Path) -> None:
+    defaults = tmp_path / "defaults.yaml"
+    defaults.write_text("rate_hz: 10\nsize_px: 100\nname: a\n")
+    user = tmp_path / "user.yaml"
+    user.write_text("size_px: 200\nhsv_low: [1, 2, 3]\n")
+    env = {"MAVLINE_EXAMPLE_NAME": "from-env", "MAVLINE_EXAMPLE_ENABLED": "yes"}
+    args = parse(["--config", str(user), "--name", "from-cli", "--timeout-s", "2.5"])
+    settings = config.load_settings(ExampleSettings, "example", args, env=env, defaults_file=defaults)
+    assert settings.rate_hz == 10.0
+    assert settings.size_px == 200
+    assert settings.hsv_low == (1, 2, 3)
+    assert settings.name == "from-cli"
+    assert settings.enabled is True
+    assert settings.timeout_s == 2.5
+
+
+def test_tuple_from_cli() -> None:
+    settings = config.load_settings(ExampleSettings, "example", parse(["--hsv-low", "5,6,7"]), env={})
+    assert settings.hsv_low == (5, 6, 7)
+
+
+@pytest.mark.parametrize(
+    ("argv", "env", "message"),
+    [
+        (["--rate-hz", "fast"], {}, "--rate-hz: 'fast' is not a valid float"),
+        (["--rate-hz", "-1"], {}, "rate_hz must be > 0"),
+        (["--rate-hz", "nan"], {}, "not a valid float"),
+        (["--size-px", "1.5"], {}, "not a valid int"),
+        (["--hsv-low", "1,2"], {}, "expected 3 values"),
+        ([], {"MAVLINE_EXAMPLE_ENABLED": "maybe"}, "expected true or false"),
+    ],
+)
+def test_bad_values_are_one_line_errors(argv: list[str], env: dict[str, str], message: str) -> None:
+    with pytest.raises(config.ConfigError, match=message) as info:
+        config.load_settings(ExampleSettings, "example", parse(argv), env=env)
+    assert "\n" not in str(info.value)
+
+
+def test_unknown_yaml_key_names_file_and_key(tmp_path: Path) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text("rate_hz: 5\nspeeed: 3\n")
+    with pytest.raises(config.ConfigError, match=r"bad.yaml: unknown setting 'speeed'"):
+        config.load_settings(ExampleSettings, "example", parse(["--config", str(path)]), env={})
+
+
+def test_malformed_yaml(tmp_path: Path) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text("rate_hz: [1, 2\n")
+    with pytest.raises(config.ConfigError, match="not valid YAML"):
+        config.load_settings(ExampleSettings, "example", parse(["--config", str(path)]), env={})
+
+
+def test_missing_yaml() -> None:
+    with pytest.raises(config.ConfigError, match="cannot read"):
+        config.load_settings(ExampleSettings, "example", parse(["--config", "/nonexistent.yaml"]), env={})
+
+
+def test_common_settings_from_env_and_cli() -> None:
+    env = {"MAVLINE_ID": "uav2", "MAVLINE_ZENOH_CONNECT": "tcp/127.0.0.1:7447, tcp/127.0.0.1:7448",
+           "MAVLINE_ZENOH_MODE": "client"}
+    common = config.load_common(parse([]), env)
+    assert common.vehicle_id == "uav2"
+    assert common.zenoh.mode == "client"
+    assert common.zenoh.connect == ("tcp/127.0.0.1:7447", "tcp/127.0.0.1:7448")
+    assert common.zenoh.multicast_scouting is False
+    common = config.load_common(parse(["--id", "uav3", "--listen", "tcp/127.0.0.1:0"]), env)
+    assert common.vehicle_id == "uav3"
+    assert common.zenoh.listen == ("tcp/127.0.0.1:0",)
+
+
+@pytest.mark.parametrize(
+    ("env", "message"),
+    [
+        ({"MAVLINE_ID": "bad/id"}, "vehicle id"),
+        ({"MAVLINE_ZENOH_MODE": "satellite"}, "zenoh mode"),
+        ({"MAVLINE_ZENOH_CONNECT": "localhost"}, "expected PROTO/ADDRESS"),
+        ({"MAVLINE_ZENOH_CONFIG": "/nonexistent.json5"}, "no such file"),
+    ],
+)
+def test_bad_common_settings(env: dict[str, str], message: str) -> None:
+    with pytest.raises(config.ConfigError, match=message):
+        config.load_common(parse([]), env)
+
+
+def test_zenoh_config_builds() -> None:
+    settings = config.ZenohSettings(mode="client", connect=("tcp/127.0.0.1:7447",))
+    text = str(config.build_zenoh_config(settings))
+    assert "tcp/127.0.0.1:7447" in text
