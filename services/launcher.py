@@ -1,0 +1,202 @@
+"""``mavline up``: start the four services as separate OS processes joined over Zenoh, fly, and stop.
+
+camera_sim listens on ``--listen`` (default ``tcp/127.0.0.1:7447``) so outside tools and single services can join the
+live system; the detector, navigator and monitor connect to it and listen on loopback ports of their own, so peers
+find each other directly (Zenoh gossip) and no traffic leaves the machine.
+
+The run ends by itself when the monitor has written the run folder (the vehicle landed or crashed, or the timeout
+passed); then every process is stopped and the exit code says whether the flight completed:
+0 completed, 1 not completed (or crashed), 2 bad command line or configuration, 3 a service died.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+from common import config, topics
+from common.node import setup_logging
+from common.track import TrackError, load_track
+
+log = logging.getLogger("mavline.up")
+
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+STOP_GRACE_S = 5.0
+EXIT_COMPLETED, EXIT_NOT_COMPLETED, EXIT_CONFIG, EXIT_SERVICE_DIED = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class ServiceSpec:
+    """One process to start: its service name and its full argument list after ``python -m services.<name>``."""
+
+    service: str
+    args: tuple[str, ...]
+
+    @property
+    def argv(self) -> list[str]:
+        return [sys.executable, "-m", f"services.{self.service}", *self.args]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mavline up",
+        description="Fly a warehouse: camera_sim, detector, navigator and monitor as four processes over Zenoh.",
+    )
+    parser.add_argument("--world", default="env1", help="built-in world (env1, env2) or a track file (default env1)")
+    parser.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
+                        help="realtime: paced to the wall clock; lockstep: as fast as the loop goes (default realtime)")
+    parser.add_argument("--speed", type=float, default=None, metavar="M_S",
+                        help="forward speed in m/s (default: the navigator's, 0.2; the paper flew 0.05)")
+    parser.add_argument("--policy", default=None, help="navigator policy (default: paper)")
+    parser.add_argument("--laps", type=int, default=1, help="laps of a closed route (default 1)")
+    parser.add_argument("--timeout", type=float, default=None, metavar="S",
+                        help="wall-clock seconds after which the vehicle is told to land (default none)")
+    parser.add_argument("--out", default="runs", metavar="DIR", help="folder for run folders (default runs)")
+    parser.add_argument("--listen", default=DEFAULT_LISTEN, metavar="ENDPOINT",
+                        help=f"endpoint camera_sim listens on, for outside tools (default {DEFAULT_LISTEN})")
+    parser.add_argument("--id", dest="vehicle_id", default=topics.DEFAULT_VEHICLE_ID, help="vehicle id (mav0)")
+    parser.add_argument("--log-level", type=str.upper, choices=config.LOG_LEVELS, default="INFO")
+    return parser
+
+
+def plan_services(args: argparse.Namespace, run_dir: Path) -> list[ServiceSpec]:
+    """The four processes of one vehicle, wired to each other over loopback."""
+    connect = ("--connect", args.listen)
+    own_port = ("--listen", "tcp/127.0.0.1:0")
+    shared = ("--id", args.vehicle_id, "--log-level", args.log_level)
+    speed = ("--speed-mps", str(args.speed)) if args.speed is not None else ()
+    policy = ("--policy", args.policy) if args.policy is not None else ()
+    timeout = ("--timeout-s", str(args.timeout)) if args.timeout is not None else ()
+    return [
+        ServiceSpec("camera_sim", (*shared, "--listen", args.listen, "--world", args.world, "--clock", args.clock)),
+        ServiceSpec("detector", (*shared, *connect, *own_port)),
+        ServiceSpec("navigator", (*shared, *connect, *own_port, *speed, *policy)),
+        ServiceSpec("monitor", (*shared, *connect, *own_port, "--world", args.world, "--laps", str(args.laps),
+                                "--run-dir", str(run_dir), *speed, *policy, *timeout)),
+    ]
+
+
+def _die_with_parent() -> None:
+    """Runs in each child before exec: the kernel sends it SIGTERM if the launcher dies, so no orphans remain."""
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+class ProcessGroup:
+    """The running services: start, watch, stop."""
+
+    def __init__(self) -> None:
+        self.processes: dict[str, subprocess.Popen[bytes]] = {}
+
+    def start(self, spec: ServiceSpec, env: dict[str, str] | None = None) -> None:
+        log.debug("starting %s: %s", spec.service, " ".join(spec.argv))
+        self.processes[spec.service] = subprocess.Popen(
+            spec.argv, preexec_fn=_die_with_parent, env=env, stdin=subprocess.DEVNULL
+        )
+
+    def exited(self) -> dict[str, int]:
+        return {name: proc.returncode for name, proc in self.processes.items() if proc.poll() is not None}
+
+    def stop(self) -> None:
+        """SIGTERM everything still running, then SIGKILL what has not gone after a grace period."""
+        for proc in self.processes.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + STOP_GRACE_S
+        for name, proc in self.processes.items():
+            try:
+                proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                log.warning("%s did not stop within %.0f s: killing it", name, STOP_GRACE_S)
+                proc.kill()
+                proc.wait()
+
+
+def summarise(metrics: dict) -> str:
+    def fmt(key: str, unit: str = "", digits: int = 3) -> str:
+        value = metrics.get(key)
+        return "n/a" if value is None else f"{value:.{digits}f}{unit}" if isinstance(value, float) else f"{value}{unit}"
+
+    return (
+        f"{metrics.get('world')}: completed={metrics.get('completed')} ({fmt('completion_pct', '%', 1)}) "
+        f"crashed={metrics.get('crashed')} flight={fmt('flight_time_s', ' s', 1)} wall={fmt('wall_time_s', ' s', 1)} "
+        f"xte rms/max={fmt('xte_rms_m')}/{fmt('xte_max_m')} m alt={fmt('alt_min_m')}..{fmt('alt_max_m')} m "
+        f"camera fps mean/min/max={fmt('camera_fps_mean', '', 1)}/{fmt('camera_fps_min', '', 1)}/"
+        f"{fmt('camera_fps_max', '', 1)}"
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.log_level, "up")
+    problems = []
+    try:
+        load_track(args.world)
+        topics.check_vehicle_id(args.vehicle_id)
+    except (TrackError, ValueError) as exc:
+        problems.append(str(exc))
+    if args.speed is not None and not 0 < args.speed <= 2.0:
+        problems.append(f"--speed {args.speed}: expected 0 < speed <= 2 m/s")
+    if args.laps < 1:
+        problems.append(f"--laps {args.laps}: expected at least 1")
+    if args.timeout is not None and args.timeout <= 0:
+        problems.append(f"--timeout {args.timeout}: expected > 0 seconds")
+    if problems:
+        print(f"mavline up: error: {problems[0]}", file=sys.stderr)
+        return EXIT_CONFIG
+
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    world_name = Path(args.world).stem
+    run_dir = Path(args.out) / f"{stamp}-{world_name}"
+    group = ProcessGroup()
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    started = time.monotonic()
+    hard_deadline = None if args.timeout is None else started + args.timeout + 120.0
+    try:
+        for spec in plan_services(args, run_dir):
+            group.start(spec)
+        log.info("flying %s (%s clock); run folder %s; live system on %s", args.world, args.clock, run_dir,
+                 args.listen)
+        while True:
+            exited = group.exited()
+            if "monitor" in exited:
+                break
+            if exited:
+                name, code = next(iter(exited.items()))
+                log.error("%s exited with code %s before the run ended: stopping the others", name, code)
+                return EXIT_SERVICE_DIED
+            if hard_deadline is not None and time.monotonic() > hard_deadline:
+                log.error("the monitor did not end the run within --timeout + 120 s: stopping everything")
+                return EXIT_NOT_COMPLETED
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        log.info("interrupted: stopping every service")
+        return EXIT_NOT_COMPLETED
+    finally:
+        group.stop()
+
+    metrics_file = run_dir / "metrics.json"
+    try:
+        metrics = json.loads(metrics_file.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        log.error("no readable %s (%s): the monitor exited with code %s", metrics_file, exc,
+                  group.processes["monitor"].returncode)
+        return EXIT_SERVICE_DIED
+    log.info("%s", summarise(metrics))
+    log.info("run folder: %s", run_dir)
+    return EXIT_COMPLETED if metrics.get("completed") and not metrics.get("crashed") else EXIT_NOT_COMPLETED
+
+
+if __name__ == "__main__":
+    sys.exit(main())
