@@ -1,0 +1,146 @@
+"""Integration harness: a peer-mode Zenoh session of the test's own, and real services as subprocesses joined to it."""
+
+from __future__ import annotations
+
+import collections
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from common import config, topics
+from common.messages import Message, MessageError
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+class LiveSystem:
+    """The test's own Zenoh session (listening on a free loopback port) and the services it started.
+
+    Every message of the vehicle's topics is decoded and kept, in order, per topic name.
+    """
+
+    def __init__(self, tmp_path: Path, vehicle_id: str = "mav0") -> None:
+        self.port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.vehicle_id = vehicle_id
+        self.tmp_path = tmp_path
+        self.received: dict[str, list[Message]] = collections.defaultdict(list)
+        self.invalid: collections.Counter[str] = collections.Counter()
+        self.arrivals: dict[str, list[float]] = collections.defaultdict(list)
+        self._lock = threading.Lock()
+        self._queue: collections.deque = collections.deque()
+        self.processes: dict[str, subprocess.Popen] = {}
+        self.logs: dict[str, Path] = {}
+        zenoh_settings = config.ZenohSettings(listen=(self.endpoint,))
+        self.session = zenoh.open(config.build_zenoh_config(zenoh_settings))
+        self._subscribers = [
+            self.session.declare_subscriber(topic.key(vehicle_id), self._make_callback(topic))
+            for topic in topics.TOPICS
+            if topic is not topics.CAMERA_IMAGE
+        ]
+        self.frames_seen = 0
+        self._subscribers.append(
+            self.session.declare_subscriber(topics.CAMERA_IMAGE.key(vehicle_id), self._count_frame)
+        )
+
+    def _count_frame(self, sample: zenoh.Sample) -> None:
+        self.frames_seen += 1  # frames are big: count them here, decode none
+
+    def _make_callback(self, topic: topics.Topic):
+        def callback(sample: zenoh.Sample) -> None:
+            self._queue.append((topic, sample.payload.to_bytes(), time.monotonic()))
+
+        return callback
+
+    def drain(self) -> None:
+        """Decode what the callbacks queued (decoding happens here, outside Zenoh's threads)."""
+        while self._queue:
+            topic, payload, arrived = self._queue.popleft()
+            try:
+                message = topic.message.decode(payload)
+            except MessageError:
+                self.invalid[topic.name] += 1
+                continue
+            self.received[topic.name].append(message)
+            self.arrivals[topic.name].append(arrived)
+
+    def start(self, service: str, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen:
+        log_path = self.tmp_path / f"{service}.log"
+        argv = [sys.executable, "-m", f"services.{service}", "--id", self.vehicle_id,
+                "--connect", self.endpoint, "--listen", "tcp/127.0.0.1:0", *args]
+        proc = subprocess.Popen(argv, cwd=REPO, stdout=log_path.open("wb"), stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, env={**os.environ, **(env or {})})
+        self.processes[service] = proc
+        self.logs[service] = log_path
+        return proc
+
+    def log_tail(self, service: str, lines: int = 30) -> str:
+        text = self.logs[service].read_text(errors="replace").splitlines()
+        return "\n".join(text[-lines:])
+
+    def all_logs(self) -> str:
+        return "\n".join(f"--- {name} ---\n{self.log_tail(name)}" for name in self.processes)
+
+    def last_state(self):
+        self.drain()
+        states = self.received.get("state")
+        return states[-1] if states else None
+
+    def wait_for_phase(self, phases: Sequence[str], timeout_s: float) -> str | None:
+        """Wait until the vehicle reports one of ``phases`` (or a service dies); returns the phase or None."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            state = self.last_state()
+            if state is not None and state.phase in phases:
+                return str(state.phase)
+            dead = {name: p.returncode for name, p in self.processes.items() if p.poll() is not None}
+            if dead:
+                raise AssertionError(f"service(s) exited early: {dead}\n{self.all_logs()}")
+            time.sleep(0.2)
+        return None
+
+    def wait_for_exit(self, service: str, timeout_s: float) -> int:
+        return self.processes[service].wait(timeout_s)
+
+    def close(self) -> None:
+        for proc in self.processes.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        for proc in self.processes.values():
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
+        self.session.close()
+
+
+@pytest.fixture
+def live_system(tmp_path: Path) -> Iterator[LiveSystem]:
+    system = LiveSystem(tmp_path)
+    try:
+        yield system
+    finally:
+        system.close()
+
+
+def read_metrics(run_dir: Path) -> dict:
+    return json.loads((run_dir / "metrics.json").read_text())
