@@ -1,0 +1,65 @@
+"""The mavline command and `mavline up` argument checks (no flight here: see tests/integration)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from services import cli, launcher
+
+
+def run_mavline(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True, text=True, timeout=60)
+
+
+def test_help_lists_every_command() -> None:
+    result = run_mavline("--help")
+    assert result.returncode == 0
+    for command in cli.COMMANDS:
+        assert command in result.stdout
+
+
+def test_unknown_command_is_exit_2() -> None:
+    result = run_mavline("fly-to-the-moon")
+    assert result.returncode == 2
+    assert "unknown command 'fly-to-the-moon'" in result.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--world", "env9"], "unknown world 'env9'"),
+        (["--world", "/nonexistent/track.json"], "no such track file"),
+        (["--speed", "-1"], "--speed -1.0"),
+        (["--laps", "0"], "--laps 0"),
+        (["--timeout", "0"], "--timeout 0.0"),
+        (["--id", "a/b"], "vehicle id"),
+    ],
+)
+def test_up_rejects_bad_options_with_one_line(args: list[str], message: str) -> None:
+    result = run_mavline("up", *args)
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr
+    assert "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_up_unknown_option_is_exit_2() -> None:
+    result = run_mavline("up", "--wrold", "env1")
+    assert result.returncode == 2
+    assert "unrecognized arguments" in result.stderr
+
+
+def test_plan_wires_every_service_to_the_listener() -> None:
+    args = launcher.build_parser().parse_args(["--world", "env2", "--clock", "lockstep", "--speed", "0.1"])
+    plan = {spec.service: spec for spec in launcher.plan_services(args, run_dir=Path("r"))}
+    assert set(plan) == {"camera_sim", "detector", "navigator", "monitor"}
+    sim_args = plan["camera_sim"].args
+    assert sim_args[sim_args.index("--listen") + 1] == launcher.DEFAULT_LISTEN
+    for name in ("detector", "navigator", "monitor"):
+        args_of = plan[name].args
+        assert args_of[args_of.index("--connect") + 1] == launcher.DEFAULT_LISTEN
+    assert "0.1" in plan["navigator"].args and "0.1" in plan["monitor"].args
