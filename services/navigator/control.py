@@ -1,0 +1,195 @@
+"""The navigator's control law: the detector's direction (and line estimate) for one frame -> a velocity set-point.
+
+Pure: no Zenoh, no clock. Time comes only from the messages' ``stamp_ns`` (simulation time), so a test can replay a
+flight frame by frame.
+
+Output velocities are in the yaw-aligned body frame of :class:`common.messages.VelocityCommand`: ``vx_mps`` forward,
+``vy_mps`` left, ``yaw_rate_rps`` + = left (counter-clockwise). Altitude is always held (vz = 0).
+
+Modes (see :class:`Mode`): FOLLOW while the line is in view; SEARCH while it is lost (hover and yaw slowly toward
+the side it was last seen, land after ``search_timeout_s``); END_SEARCH once the detector reports the end of the
+line (hover and search; FORWARD resumes, and ``end_search_s`` spent searching asks to land); LANDING after a land
+request (hover until the simulator takes over).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+from common.messages import Command, Direction, LineDetection
+from services.navigator.settings import NavigatorSettings, Policy
+
+NS_PER_S = 1_000_000_000
+# A stamp this far behind the previous one means the simulator restarted: start a new flight.
+RESTART_BACKSTEP_NS = 1 * NS_PER_S
+
+
+class Mode(enum.StrEnum):
+    """What the controller is doing."""
+
+    FOLLOW = "follow"  # line in view: fly forward or turn toward it
+    SEARCH = "search"  # line lost: hover, yaw slowly toward where it was last seen
+    END_SEARCH = "end_search"  # end of the line reported: hover and search before landing
+    LANDING = "landing"  # landing requested: hover, ignore the detector
+
+
+@dataclass(frozen=True)
+class Output:
+    """One set-point (yaw-aligned body frame) and what led to it.
+
+    land_reason is set only on the one update that decides to land; the shell turns it into a FlightRequest.
+    """
+
+    vx_mps: float
+    vy_mps: float
+    yaw_rate_rps: float
+    mode: Mode
+    land_reason: str | None = None
+
+
+def centroid_offset(line: LineDetection) -> float | None:
+    """Horizontal offset of the line's centroid from the image centre, -1 (left edge) .. +1 (right edge).
+
+    Uses the filtered centroid, else the raw one; None when the detection holds neither.
+    """
+    centroid = line.filtered if line.filtered is not None else line.raw
+    if centroid is None or line.width <= 0:
+        return None
+    half_width_px = line.width / 2.0
+    return max(-1.0, min(1.0, (centroid[0] - half_width_px) / half_width_px))
+
+
+class Controller:
+    """Maps each frame's Direction (+ optional LineDetection) to an :class:`Output`.
+
+    Call :meth:`update` once per Direction, in arrival order. Stamps that go backwards by less than a second are
+    treated as no time passing; by more, as a new flight (:meth:`reset`).
+    """
+
+    def __init__(self, settings: NavigatorSettings) -> None:
+        self.settings = settings
+        self._policy = settings.policy_kind
+        self._end_search_ns = round(settings.end_search_s * NS_PER_S)
+        self._search_timeout_ns = round(settings.search_timeout_s * NS_PER_S)
+        self._line_max_age_ns = round(settings.line_max_age_s * NS_PER_S)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: the next update starts a new flight."""
+        self._last_stamp_ns: int | None = None
+        self._mode = Mode.FOLLOW
+        # +1: the line was last seen on the left, -1: on the right, 0: not known yet.
+        self._last_side = 0
+        self._lost_since_ns: int | None = None
+        self._end_active = False
+        # Time spent searching since the end was reported, and time spent following since then: flickering
+        # FORWARD/END near the end of the line must not restart the end search forever.
+        self._end_search_elapsed_ns = 0
+        self._follow_after_end_ns = 0
+
+    @property
+    def mode(self) -> Mode:
+        return self._mode
+
+    @property
+    def last_side(self) -> int:
+        """+1 if the line was last seen on the left, -1 on the right, 0 if not known."""
+        return self._last_side
+
+    def update(self, direction: Direction, line: LineDetection | None = None) -> Output:
+        """The set-point answering ``direction``; ``line`` is the latest line estimate, if any (any frame)."""
+        now_ns = direction.stamp_ns
+        if self._last_stamp_ns is not None and now_ns < self._last_stamp_ns - RESTART_BACKSTEP_NS:
+            self.reset()
+        dt_ns = 0 if self._last_stamp_ns is None else max(0, now_ns - self._last_stamp_ns)
+        self._last_stamp_ns = max(now_ns, self._last_stamp_ns or 0)
+        previous_mode = self._mode
+
+        if previous_mode is Mode.LANDING:
+            return self._emit(0.0, 0.0, 0.0, Mode.LANDING)
+
+        fresh_line = line if line is not None and abs(now_ns - line.stamp_ns) <= self._line_max_age_ns else None
+        command = direction.command
+        self._remember_side(command, fresh_line)
+
+        if self._end_active:
+            # The interval since the last update was flown in the previous mode, so it counts toward that mode.
+            if previous_mode is Mode.END_SEARCH:
+                self._end_search_elapsed_ns += dt_ns
+            else:
+                self._follow_after_end_ns += dt_ns
+                if self._follow_after_end_ns >= self._end_search_ns:
+                    self._end_active = False  # the line went on after all: the end report was a false alarm
+        if self._end_active:
+            if self._end_search_elapsed_ns >= self._end_search_ns:
+                return self._land(f"end of the line: no line to follow after {self.settings.end_search_s:g} s")
+            if command is Command.FORWARD:
+                return self._follow(command, fresh_line)
+            if command in (Command.LEFT, Command.RIGHT):
+                # The line is in view but not ahead: turn toward it on the spot, still counting as searching.
+                return self._turn(command, Mode.END_SEARCH)
+            return self._search(Mode.END_SEARCH)
+
+        if command is Command.END:
+            self._end_active = True
+            self._end_search_elapsed_ns = 0
+            self._follow_after_end_ns = 0
+            self._lost_since_ns = None
+            return self._search(Mode.END_SEARCH)
+        if command is Command.SEARCH:
+            if self._lost_since_ns is None:
+                self._lost_since_ns = now_ns
+            if now_ns - self._lost_since_ns >= self._search_timeout_ns:
+                return self._land(f"line lost for {self.settings.search_timeout_s:g} s")
+            return self._search(Mode.SEARCH)
+        self._lost_since_ns = None
+        return self._follow(command, fresh_line)
+
+    # -- modes -----------------------------------------------------------------------------------------------
+    def _follow(self, command: Command, line: LineDetection | None) -> Output:
+        settings = self.settings
+        if self._policy is Policy.PROPORTIONAL and line is not None and line.found:
+            offset = centroid_offset(line)
+            if offset is not None:
+                angle_rad = math.radians(line.angle_deg or 0.0)
+                max_yaw = settings.prop_max_yaw_rate_rps
+                # Line to the right (offset > 0) or leaning right (angle > 0): turn right, i.e. negative yaw rate.
+                yaw_rate = -(settings.prop_offset_gain_rps * offset + settings.prop_angle_gain * angle_rad)
+                yaw_rate = max(-max_yaw, min(max_yaw, yaw_rate))
+                vx = settings.prop_max_speed_mps * (1.0 - settings.prop_slowdown * abs(yaw_rate) / max_yaw)
+                vy = -settings.prop_lateral_gain_mps * offset  # slide toward the line (y is left)
+                return self._emit(vx, vy, yaw_rate, Mode.FOLLOW)
+        # The paper's policy, and the proportional policy's fallback when no usable line estimate came with it.
+        if command is Command.FORWARD:
+            return self._emit(settings.speed_mps, 0.0, 0.0, Mode.FOLLOW)
+        return self._turn(command, Mode.FOLLOW)
+
+    def _turn(self, command: Command, mode: Mode) -> Output:
+        """Turn on the spot toward the side the detector named (LEFT or RIGHT)."""
+        sign = 1.0 if command is Command.LEFT else -1.0
+        return self._emit(0.0, 0.0, sign * self.settings.yaw_rate_rps, mode)
+
+    def _search(self, mode: Mode) -> Output:
+        # Unknown side: yaw left, an arbitrary but fixed choice.
+        sign = -1.0 if self._last_side < 0 else 1.0
+        return self._emit(0.0, 0.0, sign * self.settings.search_yaw_rate_rps, mode)
+
+    def _land(self, reason: str) -> Output:
+        return self._emit(0.0, 0.0, 0.0, Mode.LANDING, land_reason=reason)
+
+    def _emit(self, vx_mps: float, vy_mps: float, yaw_rate_rps: float, mode: Mode,
+              land_reason: str | None = None) -> Output:
+        self._mode = mode
+        return Output(vx_mps, vy_mps, yaw_rate_rps, mode, land_reason)
+
+    def _remember_side(self, command: Command, line: LineDetection | None) -> None:
+        if command is Command.LEFT:
+            self._last_side = 1
+        elif command is Command.RIGHT:
+            self._last_side = -1
+        if line is not None and line.found:
+            offset = centroid_offset(line)
+            if offset is not None and abs(offset) > self.settings.side_deadband:
+                self._last_side = -1 if offset > 0 else 1
