@@ -1,0 +1,137 @@
+"""The navigator's shell over two real Zenoh sessions on loopback (peer mode, explicit endpoints, no multicast)."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import pytest
+
+from common import topics
+from common.config import CommonSettings, ZenohSettings
+from common.messages import Command, Direction, FlightRequest, Request, VelocityCommand
+from common.node import Node
+from services.navigator import shell
+from services.navigator.settings import NavigatorSettings
+
+FRAME_NS = 33_333_333
+SETTINGS = NavigatorSettings(search_timeout_s=1.0)
+MIN_REPEAT_RATE_HZ = 10.0
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@dataclass
+class Harness:
+    """The navigator running in a thread on one session; ``peer`` is the test's own session (detector + sim)."""
+
+    navigator: Node
+    peer: Node
+    thread: threading.Thread
+
+    def collect(self, seconds: float) -> list[tuple[float, str, object]]:
+        """(wall arrival, topic name, message) for everything the navigator sent within ``seconds``."""
+        out = []
+        deadline = time.monotonic() + seconds
+        while (remaining := deadline - time.monotonic()) > 0:
+            received = self.peer.inbox.get(timeout_s=remaining)
+            if received is None:
+                continue
+            topic = topics.BY_NAME[received.name]
+            out.append((time.monotonic(), received.name, self.peer.decode(topic, received)))
+        return out
+
+
+@pytest.fixture
+def harness() -> Iterator[Harness]:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    nav_common = CommonSettings(zenoh=ZenohSettings(listen=(endpoint,)))
+    peer_common = CommonSettings(zenoh=ZenohSettings(connect=(endpoint,)))
+    with Node("navigator", nav_common) as navigator, Node("camera_sim", peer_common) as peer:
+        peer.subscribe(topics.CMD_VEL)
+        peer.subscribe(topics.REQUEST)
+        thread = threading.Thread(target=shell.run, args=(navigator, SETTINGS), daemon=True)
+        thread.start()
+        try:
+            yield Harness(navigator, peer, thread)
+        finally:
+            navigator.stop()
+            thread.join(5.0)
+    assert not thread.is_alive(), "the navigator did not stop"
+
+
+def wait_until_connected(harness: Harness, directions) -> None:
+    """Send frame 0 until its answer comes back: both sessions and all declarations are then in place."""
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        directions.put(Direction(0, 0, 0, Command.FORWARD))
+        for _, name, message in harness.collect(0.05):
+            if name == "cmd_vel" and message.frame_seq == 0:
+                return
+    raise AssertionError("no cmd_vel for frame 0 within 10 s")
+
+
+def test_every_direction_is_answered_with_its_frame_then_silence_repeats_then_hovers(harness: Harness) -> None:
+    directions = harness.peer.publisher(topics.DIRECTION)
+    wait_until_connected(harness, directions)
+    harness.collect(0.5)  # let the warm-up's repetitions go by
+
+    commands = [Command.FORWARD, Command.LEFT, Command.RIGHT, Command.FORWARD]
+    frames = range(1, 61)
+    sent_wall_s = {}
+    for frame in frames:
+        sent_wall_s[frame] = time.monotonic()
+        directions.put(Direction(frame, frame, frame * FRAME_NS, commands[frame % len(commands)]))
+    last_direction_wall_s = time.monotonic()
+    received = harness.collect(1.2)
+
+    cmds = [(wall, msg) for wall, name, msg in received if name == "cmd_vel"]
+    first_answer: dict[int, tuple[float, VelocityCommand]] = {}
+    for wall, cmd in cmds:
+        first_answer.setdefault(cmd.frame_seq, (wall, cmd))
+    missing = [frame for frame in frames if frame not in first_answer]
+    assert not missing, f"no cmd_vel for frame(s) {missing}"
+    for frame in frames:
+        cmd = first_answer[frame][1]
+        assert cmd.stamp_ns == frame * FRAME_NS, f"frame {frame}: stamp {cmd.stamp_ns} not carried through"
+        expected = {Command.FORWARD: (SETTINGS.speed_mps, 0.0), Command.LEFT: (0.0, SETTINGS.yaw_rate_rps),
+                    Command.RIGHT: (0.0, -SETTINGS.yaw_rate_rps)}[commands[frame % len(commands)]]
+        assert (cmd.vx, cmd.yaw_rate) == expected, f"frame {frame}: expected {expected}, got {cmd}"
+    latencies_ms = sorted((first_answer[f][0] - sent_wall_s[f]) * 1e3 for f in frames)
+    assert latencies_ms[len(latencies_ms) // 2] < 50.0, f"median direction -> cmd_vel {latencies_ms} ms"
+
+    # After the last direction: repeats of the last command (frame 60), then zero velocity after the silence timeout.
+    after = [(wall - last_direction_wall_s, cmd) for wall, cmd in cmds if wall > first_answer[frames[-1]][0]]
+    assert all(cmd.frame_seq == frames[-1] for _, cmd in after), "repeats must keep the last frame_seq"
+    span_s = 1.2 - 0.1
+    in_span = [(t, cmd) for t, cmd in after if t <= span_s]
+    assert len(in_span) >= MIN_REPEAT_RATE_HZ * span_s, \
+        f"expected >= {MIN_REPEAT_RATE_HZ} Hz of repeats, got {len(in_span)} in {span_s} s"
+    last_vx = first_answer[frames[-1]][1].vx
+    early = [cmd for t, cmd in after if t < SETTINGS.silence_timeout_s - 0.05]
+    late = [cmd for t, cmd in after if t > SETTINGS.silence_timeout_s + 0.1]
+    assert early and all(cmd.vx == last_vx for cmd in early), "the last command is repeated at first"
+    assert late and all((cmd.vx, cmd.vy, cmd.vz, cmd.yaw_rate) == (0.0,) * 4 for cmd in late), \
+        "after the silence timeout the repeats are zero velocity"
+
+
+def test_line_lost_for_the_timeout_requests_landing_once(harness: Harness) -> None:
+    directions = harness.peer.publisher(topics.DIRECTION)
+    wait_until_connected(harness, directions)
+    lost_frames = round(2 * SETTINGS.search_timeout_s * 1e9 / FRAME_NS)
+    for frame in range(1, lost_frames + 1):
+        directions.put(Direction(frame, frame, frame * FRAME_NS, Command.SEARCH))
+    received = harness.collect(0.8)
+    requests = [msg for _, name, msg in received if name == "request"]
+    assert len(requests) == 1, f"expected one land request, got {requests}"
+    assert isinstance(requests[0], FlightRequest) and requests[0].request is Request.LAND
+    assert "lost" in requests[0].reason
+    answered = {msg.frame_seq for _, name, msg in received if name == "cmd_vel"}
+    assert set(range(1, lost_frames + 1)) <= answered, "directions after the request are still answered (hover)"
