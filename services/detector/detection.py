@@ -1,0 +1,286 @@
+"""Line detection in one camera frame: the paper's pipeline, pure OpenCV and numpy.
+
+    BGR frame -> HSV threshold (one or two hue bands) -> erosion then dilation -> Canny -> cv2.HoughLinesP
+              -> centroid (length-weighted segment midpoints) and angle (length-weighted segment direction)
+
+Every array here is in the image frame: pixels, origin top-left, x to the right, y down. A frame is an (H, W, 3)
+uint8 BGR array; masks and edge maps are (H, W) uint8 arrays holding 0 or 255; segments are an (N, 4) float32
+array of ``x1, y1, x2, y2`` in pixels.
+
+Besides the line's position the detection reports the extent of the line mask (its bounding box, which image
+borders it touches, how many separate strands cross the bottom border). The end-of-line decision in
+``direction.py`` needs that geometry; this module makes no decision itself.
+
+Each stage is a function of its own (``threshold``, ``clean``, ``edges``, ``hough``, ``summarise``) so a benchmark
+can time them one by one; ``detect_stages`` runs them all and keeps every intermediate image for a debug view, and
+``detect`` is the same without keeping them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+HSV_HUE_MAX = 179  # OpenCV stores hue as degrees / 2 in 0..179 for 8-bit images
+HSV_CHANNEL_MAX = 255
+
+
+def _check_hsv_bound(name: str, bound: tuple[int, ...]) -> None:
+    if len(bound) != 3:
+        raise ValueError(f"{name}: expected 3 values (H, S, V), got {len(bound)}")
+    hue, saturation, value = bound
+    if not 0 <= hue <= HSV_HUE_MAX:
+        raise ValueError(f"{name}: hue {hue} outside 0..{HSV_HUE_MAX}")
+    for channel, number in (("saturation", saturation), ("value", value)):
+        if not 0 <= number <= HSV_CHANNEL_MAX:
+            raise ValueError(f"{name}: {channel} {number} outside 0..{HSV_CHANNEL_MAX}")
+
+
+def _check_hsv_band(lower_name: str, lower: tuple[int, ...], upper_name: str, upper: tuple[int, ...]) -> None:
+    _check_hsv_bound(lower_name, lower)
+    _check_hsv_bound(upper_name, upper)
+    for channel, low, high in zip("HSV", lower, upper):
+        if low > high:
+            raise ValueError(f"{lower_name} {channel}={low} is above {upper_name} {channel}={high}")
+
+
+@dataclass(frozen=True)
+class DetectionParams:
+    """Parameters of every stage. There are no defaults here: the shipped ones live in the detector's settings.
+
+    hsv_lower/hsv_upper: inclusive (H, S, V) band of line colour, H in 0..179, S and V in 0..255 (cv2.inRange);
+    hsv_lower2/hsv_upper2: an optional second band OR-ed in (for colours whose hue wraps around 0/180), both or
+    neither; morph_kernel_px: side of the square structuring element (odd); erode_iterations/dilate_iterations:
+    cv2.erode then cv2.dilate; canny_low/canny_high: hysteresis thresholds of cv2.Canny; hough_rho_px,
+    hough_theta_deg, hough_threshold (votes), hough_min_line_length_px, hough_max_line_gap_px: cv2.HoughLinesP;
+    border_margin_px: mask pixels this close to a border count as touching it; strand_gap_px: along the bottom
+    border, runs of mask pixels closer than this are one strand.
+    """
+
+    hsv_lower: tuple[int, ...]
+    hsv_upper: tuple[int, ...]
+    hsv_lower2: tuple[int, ...] | None
+    hsv_upper2: tuple[int, ...] | None
+    morph_kernel_px: int
+    erode_iterations: int
+    dilate_iterations: int
+    canny_low: float
+    canny_high: float
+    hough_rho_px: float
+    hough_theta_deg: float
+    hough_threshold: int
+    hough_min_line_length_px: float
+    hough_max_line_gap_px: float
+    border_margin_px: int
+    strand_gap_px: int
+
+    def __post_init__(self) -> None:
+        _check_hsv_band("hsv_lower", self.hsv_lower, "hsv_upper", self.hsv_upper)
+        if (self.hsv_lower2 is None) != (self.hsv_upper2 is None):
+            raise ValueError("hsv_lower2 and hsv_upper2: give both (a second hue band) or neither")
+        if self.hsv_lower2 is not None and self.hsv_upper2 is not None:
+            _check_hsv_band("hsv_lower2", self.hsv_lower2, "hsv_upper2", self.hsv_upper2)
+        if self.morph_kernel_px < 1 or self.morph_kernel_px % 2 == 0:
+            raise ValueError(f"morph_kernel_px: {self.morph_kernel_px} must be odd and positive")
+        for name in ("erode_iterations", "dilate_iterations"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name}: {getattr(self, name)} must be >= 0")
+        if not 0 < self.canny_low <= self.canny_high:
+            raise ValueError(f"canny_low/canny_high: need 0 < low <= high, got {self.canny_low}, {self.canny_high}")
+        if self.hough_rho_px <= 0:
+            raise ValueError(f"hough_rho_px: {self.hough_rho_px} must be > 0")
+        if not 0 < self.hough_theta_deg <= 90:
+            raise ValueError(f"hough_theta_deg: {self.hough_theta_deg} outside (0, 90]")
+        if self.hough_threshold < 1:
+            raise ValueError(f"hough_threshold: {self.hough_threshold} must be >= 1")
+        for name in ("hough_min_line_length_px", "hough_max_line_gap_px", "border_margin_px", "strand_gap_px"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name}: {getattr(self, name)} must be >= 0")
+
+    @property
+    def kernel(self) -> np.ndarray:
+        return np.ones((self.morph_kernel_px, self.morph_kernel_px), np.uint8)
+
+
+@dataclass(frozen=True, eq=False)
+class Detection:
+    """What one frame shows of the line (image frame, pixels).
+
+    found: at least one Hough segment; centroid: (cx, cy) mean of the segments' midpoints weighted by their
+    length, or None; angle_deg: length-weighted direction of the segments from the image's vertical axis in
+    (-90, 90], + = the top of the line leans right, or None; segments: (N, 4) float32 x1, y1, x2, y2, read-only;
+    mask_coverage: fraction of the image in the cleaned colour mask (0..1); bbox: (x, y, w, h) of the cleaned
+    mask's pixels, or None when it is empty; touches_*: the mask comes within ``border_margin_px`` of that border;
+    bottom_strands: separate runs of mask pixels along the bottom border (a U-turn shows two);
+    width/height: image size.
+    """
+
+    found: bool
+    centroid: tuple[float, float] | None
+    angle_deg: float | None
+    segments: np.ndarray
+    mask_coverage: float
+    bbox: tuple[int, int, int, int] | None
+    touches_top: bool
+    touches_bottom: bool
+    touches_left: bool
+    touches_right: bool
+    bottom_strands: int
+    width: int
+    height: int
+
+    @property
+    def top_row(self) -> int | None:
+        """Topmost image row holding line-mask pixels, or None."""
+        return None if self.bbox is None else self.bbox[1]
+
+    @property
+    def bottom_row(self) -> int | None:
+        """Lowest image row holding line-mask pixels, or None."""
+        return None if self.bbox is None else self.bbox[1] + self.bbox[3] - 1
+
+
+@dataclass(frozen=True, eq=False)
+class DetectionStages:
+    """Every intermediate result of one ``detect_stages`` call, for a debug view or a benchmark.
+
+    colour_mask: (H, W) uint8 after cv2.inRange; mask: after erosion and dilation; edges: cv2.Canny output;
+    detection: the summary.
+    """
+
+    colour_mask: np.ndarray
+    mask: np.ndarray
+    edges: np.ndarray
+    detection: Detection
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Stages
+
+
+def threshold(image_bgr: np.ndarray, params: DetectionParams) -> np.ndarray:
+    """(H, W, 3) uint8 BGR -> (H, W) uint8 mask of the pixels inside the HSV band(s)."""
+    hsv = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2HSV)
+    mask = cv2.inRange(hsv, np.array(params.hsv_lower, np.uint8), np.array(params.hsv_upper, np.uint8))
+    if params.hsv_lower2 is not None and params.hsv_upper2 is not None:
+        second = cv2.inRange(hsv, np.array(params.hsv_lower2, np.uint8), np.array(params.hsv_upper2, np.uint8))
+        mask = cv2.bitwise_or(mask, second)
+    return mask
+
+
+def clean(mask: np.ndarray, params: DetectionParams) -> np.ndarray:
+    """Erosion then dilation: removes specks smaller than the kernel (noise, JPEG artefacts) and keeps the line."""
+    kernel = params.kernel
+    if params.erode_iterations:
+        mask = cv2.erode(mask, kernel, iterations=params.erode_iterations)
+    if params.dilate_iterations:
+        mask = cv2.dilate(mask, kernel, iterations=params.dilate_iterations)
+    return mask
+
+
+def edges(mask: np.ndarray, params: DetectionParams) -> np.ndarray:
+    """Canny edges of the cleaned mask: the outline of the painted line."""
+    return cv2.Canny(mask, params.canny_low, params.canny_high)
+
+
+def hough(edge_map: np.ndarray, params: DetectionParams) -> np.ndarray:
+    """Probabilistic Hough segments of an edge map as an (N, 4) float32 array (N may be 0)."""
+    lines = cv2.HoughLinesP(
+        edge_map,
+        params.hough_rho_px,
+        math.radians(params.hough_theta_deg),
+        params.hough_threshold,
+        minLineLength=params.hough_min_line_length_px,
+        maxLineGap=params.hough_max_line_gap_px,
+    )
+    # Depending on the OpenCV version "no line" is None or an empty (0, 4) array; found lines are (N, 1, 4).
+    if lines is None:
+        return np.zeros((0, 4), np.float32)
+    return lines.reshape(-1, 4).astype(np.float32)
+
+
+def centroid_and_angle(segments: np.ndarray) -> tuple[tuple[float, float], float] | None:
+    """Length-weighted centroid (cx, cy) and direction (degrees from vertical, + = top leans right) of segments.
+
+    Segments have no direction (a->b is b->a), so the mean direction is taken on doubled angles, which makes
+    both orderings and lines near the horizontal (+-90 degrees) average correctly. None when all lengths are 0.
+    """
+    dx = segments[:, 2] - segments[:, 0]
+    dy = segments[:, 3] - segments[:, 1]
+    lengths = np.hypot(dx, dy)
+    total = float(lengths.sum())
+    if total <= 0.0:
+        return None
+    mid_x = (segments[:, 0] + segments[:, 2]) * 0.5
+    mid_y = (segments[:, 1] + segments[:, 3]) * 0.5
+    centroid = (float(mid_x @ lengths) / total, float(mid_y @ lengths) / total)
+    # Angle from the vertical of the upward-pointing direction: atan2(dx, -dy) because image y points down.
+    doubled = 2.0 * np.arctan2(dx, -dy)
+    angle = 0.5 * math.degrees(math.atan2(float(np.sin(doubled) @ lengths), float(np.cos(doubled) @ lengths)))
+    if angle <= -90.0:  # keep the documented range (-90, 90]
+        angle += 180.0
+    return centroid, angle
+
+
+def _count_strands(bottom_profile: np.ndarray, gap_px: int) -> int:
+    """Runs of True in a 1-D boolean profile, runs closer than ``gap_px`` counted as one."""
+    columns = np.flatnonzero(bottom_profile)
+    if columns.size == 0:
+        return 0
+    return 1 + int(np.count_nonzero(np.diff(columns) > gap_px + 1))
+
+
+def summarise(mask: np.ndarray, segments: np.ndarray, params: DetectionParams) -> Detection:
+    """The Detection for a cleaned mask and its Hough segments."""
+    height, width = mask.shape[:2]
+    segments.setflags(write=False)
+    estimate = centroid_and_angle(segments) if len(segments) else None
+    pixels = cv2.countNonZero(mask)
+    margin = params.border_margin_px
+    if pixels:
+        x, y, w, h = cv2.boundingRect(mask)
+        bbox: tuple[int, int, int, int] | None = (int(x), int(y), int(w), int(h))
+        touches_top = y <= margin
+        touches_left = x <= margin
+        touches_right = x + w - 1 >= width - 1 - margin
+        touches_bottom = y + h - 1 >= height - 1 - margin
+        bottom_profile = mask[height - 1 - margin:, :].max(axis=0) > 0
+        strands = _count_strands(bottom_profile, params.strand_gap_px) if touches_bottom else 0
+    else:
+        bbox = None
+        touches_top = touches_left = touches_right = touches_bottom = False
+        strands = 0
+    return Detection(
+        found=estimate is not None,
+        centroid=None if estimate is None else estimate[0],
+        angle_deg=None if estimate is None else estimate[1],
+        segments=segments,
+        mask_coverage=pixels / float(width * height),
+        bbox=bbox,
+        touches_top=bool(touches_top),
+        touches_bottom=bool(touches_bottom),
+        touches_left=bool(touches_left),
+        touches_right=bool(touches_right),
+        bottom_strands=strands,
+        width=width,
+        height=height,
+    )
+
+
+def detect_stages(image_bgr: np.ndarray, params: DetectionParams) -> DetectionStages:
+    """Run the whole pipeline on an (H, W, 3) uint8 BGR frame and keep every intermediate image."""
+    if image_bgr.ndim != 3 or image_bgr.shape[2] != 3 or image_bgr.dtype != np.uint8:
+        raise ValueError(f"expected an (H, W, 3) uint8 BGR image, got {image_bgr.shape} {image_bgr.dtype}")
+    colour_mask = threshold(image_bgr, params)
+    mask = clean(colour_mask, params)
+    edge_map = edges(mask, params)
+    segments = hough(edge_map, params)
+    return DetectionStages(colour_mask, mask, edge_map, summarise(mask, segments, params))
+
+
+def detect(image_bgr: np.ndarray, params: DetectionParams) -> Detection:
+    """Run the whole pipeline on an (H, W, 3) uint8 BGR frame."""
+    return detect_stages(image_bgr, params).detection

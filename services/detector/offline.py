@@ -1,0 +1,148 @@
+"""``mavline detect IMAGE_OR_DIR... [--json] [--config FILE] [--<setting> VALUE]``: the detector on image files.
+
+Runs the same :class:`LineDetector` as the live service on each image (a directory stands for the images in it,
+sorted by name) and prints one line per image: a table by default, or with ``--json`` one JSON object per line::
+
+    {"file": "tests/data/real_lines/160.jpg", "found": true, "raw": [249.1, 179.0], "filtered": [249.1, 179.0],
+     "angle_deg": -55.2, "segments": 12, "proc_ms": 0.61}
+
+Images are independent: the tracker and the end-of-line count are reset before each one, so ``filtered`` is the
+Kalman filter's first estimate, which equals ``raw``. Settings load as for the service (``default.yaml``, then
+``--config``, ``MAVLINE_DETECTOR_<KEY>``, ``--<key>``). A missing or unreadable image, or a bad setting, prints one
+line on stderr and the exit code is 2 (the other images are still processed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from common import config
+from services.detector.pipeline import FrameResult, LineDetector
+from services.detector.settings import DEFAULTS_FILE, DetectorSettings
+
+PROG = "mavline detect"
+IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm", ".pnm"}
+EXIT_ERROR = 2
+
+
+class ImageError(Exception):
+    """An input that is not a readable image (the message is one line)."""
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=PROG, description="Run the line detector on image files.")
+    parser.add_argument("inputs", nargs="+", metavar="IMAGE_OR_DIR", help="image files or directories of images")
+    parser.add_argument("--json", action="store_true", help="print one JSON object per image")
+    config.add_settings_arguments(parser, DetectorSettings)
+    return parser
+
+
+def expand(inputs: Sequence[str]) -> tuple[list[Path], list[str]]:
+    """The image files named by ``inputs`` (a directory gives its images in name order), and one error line per
+    input that names nothing usable."""
+    images: list[Path] = []
+    errors: list[str] = []
+    for name in inputs:
+        path = Path(name)
+        if path.is_dir():
+            found = sorted(p for p in path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+            if not found:
+                errors.append(f"{name}: no images in this directory")
+            images.extend(found)
+        elif path.is_file():
+            images.append(path)
+        else:
+            errors.append(f"{name}: no such file or directory")
+    return images, errors
+
+
+def read_image(path: Path) -> np.ndarray:
+    """The image as an (H, W, 3) uint8 BGR array, or ImageError."""
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ImageError(f"{path}: cannot read ({exc.strerror})") from None
+    # imdecode rather than imread: no OpenCV warning on stderr, and the error message stays ours.
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if data else None
+    if image is None:
+        raise ImageError(f"{path}: not a readable image")
+    return image
+
+
+def _point(point: tuple[float, float] | None) -> list[float] | None:
+    return None if point is None else [round(point[0], 2), round(point[1], 2)]
+
+
+def record(path: Path, result: FrameResult) -> dict[str, Any]:
+    """The JSON object printed for one image."""
+    return {
+        "file": str(path),
+        "found": result.found,
+        "raw": _point(result.raw),
+        "filtered": _point(result.filtered),
+        "angle_deg": None if result.angle_deg is None else round(result.angle_deg, 2),
+        "segments": result.segments,
+        "proc_ms": round(result.proc_ms, 3),
+    }
+
+
+def _table_row(row: dict[str, Any]) -> str:
+    def point(value: list[float] | None) -> str:
+        return "-" if value is None else f"{value[0]:.1f},{value[1]:.1f}"
+
+    angle = "-" if row["angle_deg"] is None else f"{row['angle_deg']:.1f}"
+    return (f"{row['file']:<40} {'yes' if row['found'] else 'no':<5} {point(row['raw']):>13} "
+            f"{point(row['filtered']):>13} {angle:>7} {row['segments']:>8} {row['proc_ms']:>8.2f}")
+
+
+TABLE_HEADER = f"{'file':<40} {'found':<5} {'raw':>13} {'filtered':>13} {'angle':>7} {'segments':>8} {'proc_ms':>8}"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    # Intermixed, so options may come between the image paths: `mavline detect a.jpg --json b.jpg`.
+    args = _parser().parse_intermixed_args(argv)
+    try:
+        settings = config.load_settings(DetectorSettings, "detector", args, defaults_file=DEFAULTS_FILE)
+    except config.ConfigError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    try:
+        return _detect_all(args, LineDetector(settings))
+    except BrokenPipeError:
+        # The reader went away (`mavline detect dir | head`): stop quietly. Point stdout at devnull so the
+        # interpreter's final flush does not raise again (the recipe of the Python docs, "Note on SIGPIPE").
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+
+
+def _detect_all(args: argparse.Namespace, detector: LineDetector) -> int:
+    images, errors = expand(args.inputs)
+    for error in errors:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+    failed = bool(errors)
+    if not args.json:
+        print(TABLE_HEADER)
+    for index, path in enumerate(images):
+        try:
+            image = read_image(path)
+        except ImageError as exc:
+            print(f"{PROG}: error: {exc}", file=sys.stderr)
+            failed = True
+            continue
+        detector.reset()  # every image stands alone
+        row = record(path, detector.process(image, frame_seq=index, stamp_ns=0))
+        print(json.dumps(row) if args.json else _table_row(row), flush=True)
+    return EXIT_ERROR if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

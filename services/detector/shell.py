@@ -1,0 +1,63 @@
+"""The detector service: camera frames in, line detections and directions out, over Zenoh.
+
+Subscribes:
+    mav/<id>/camera/image   CameraImage     latest only (a slow detector skips frames, it never works a backlog)
+Publishes, once per processed frame, with that frame's ``frame_seq`` and ``stamp_ns``:
+    mav/<id>/line           LineDetection   raw and Kalman-filtered centroid (px), angle, segment count, proc_ms
+    mav/<id>/direction      Direction       forward, left, right, search or end
+
+Configuration (``services/detector/default.yaml``, ``--config FILE``, ``MAVLINE_DETECTOR_<KEY>``, ``--<key>``):
+    hsv_lower, hsv_upper, hsv_lower2, hsv_upper2       colour band(s) of the line
+    morph_kernel_px, erode_iterations, dilate_iterations
+    canny_low, canny_high
+    hough_rho_px, hough_theta_deg, hough_threshold, hough_min_line_length_px, hough_max_line_gap_px
+    border_margin_px, strand_gap_px                    mask geometry for the end-of-line decision
+    kalman_process_var, kalman_measurement_var, max_predict_frames, max_frame_gap_s
+    dead_band_frac, end_row_frac, end_entry_row_frac, end_confirm_frames
+plus the connection options every service takes (``--id``, ``--mode``, ``--connect``, ``--listen``, ...).
+Every setting is described in ``docs/detector.md``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+
+from common import topics
+from common.messages import CameraImage, Direction
+from common.node import Node, service_main
+from services.detector.pipeline import LineDetector
+from services.detector.settings import DEFAULTS_FILE, DetectorSettings
+
+log = logging.getLogger(__name__)
+
+INBOX_TIMEOUT_S = 0.1  # how often the loop checks whether the node is stopping
+
+
+def run(node: Node, settings: DetectorSettings) -> int:
+    """Process camera frames until the node stops; returns the exit code (0)."""
+    node.subscribe(topics.CAMERA_IMAGE, latest_only=True)
+    line_publisher = node.publisher(topics.LINE)
+    direction_publisher = node.publisher(topics.DIRECTION)
+    detector = LineDetector(settings)
+    seq = 0
+    while node.running:
+        received = node.inbox.get(timeout_s=INBOX_TIMEOUT_S)
+        if received is None or received.name != topics.CAMERA_IMAGE.name:
+            continue
+        frame = node.decode(topics.CAMERA_IMAGE, received)
+        if not isinstance(frame, CameraImage):
+            continue  # invalid: already counted and logged by the node
+        result = detector.process(frame.to_array(), frame.seq, frame.stamp_ns)
+        line_publisher.put(result.line_message(seq))
+        direction_publisher.put(Direction(seq, frame.seq, frame.stamp_ns, result.command))
+        if seq == 0:
+            log.info("first frame %d (%dx%d): %s", frame.seq, frame.width, frame.height, result.command.value)
+        seq += 1
+    log.info("processed %d frames", seq)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return service_main("detector", DetectorSettings, run, argv, defaults_file=DEFAULTS_FILE,
+                        description="Yellow-line detector: camera frames in, line and direction out.")
