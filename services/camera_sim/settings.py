@@ -5,6 +5,8 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass, field
 
+from common.track import load_track
+
 
 class Clock(enum.StrEnum):
     """How simulation time relates to wall time."""
@@ -47,7 +49,12 @@ class SimSettings:
     seed: int = field(default=0, metadata={"help": "seed of every random draw of the simulator"})
 
     def validate(self) -> None:
-        """Raise ValueError naming the first setting that is out of range."""
+        """Raise ValueError naming the first bad setting; a world that does not load is one (TrackError)."""
+        self.check_ranges()
+        load_track(self.world)  # TrackError is a ValueError: one line naming the file and the field
+
+    def check_ranges(self) -> None:
+        """Raise ValueError naming the first setting that is out of range (the world is not looked at)."""
         if self.clock not in tuple(Clock):
             raise ValueError(f"clock {self.clock!r}: choose one of {', '.join(Clock)}")
         if self.physics_hz < 240:

@@ -120,7 +120,7 @@ class Simulation:
     """The simulated flight. Owns its pybullet client unless one is passed in; call :meth:`close` when done."""
 
     def __init__(self, track: Track, settings: SimSettings, client: BulletClient | None = None) -> None:
-        settings.validate()
+        settings.check_ranges()
         self.track = track
         self.settings = settings
         self._owns_client = client is None

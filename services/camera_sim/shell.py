@@ -1,0 +1,290 @@
+"""camera_sim's Zenoh shell: the simulated quadrotor and its onboard camera on the mavline network.
+
+Subscribes:
+    ``cmd_vel`` (VelocityCommand, FIFO): velocity set-points; in lockstep, the one whose ``frame_seq`` is N answers
+        frame N (others, such as the navigator's repeats for older frames, are ignored).
+    ``request`` (FlightRequest, FIFO): LAND -> LANDING -> LANDED.
+    liveliness ``mav/<id>/alive/*``: take-off waits (up to ``wait_for_services_s``) for the detector and navigator.
+Publishes:
+    ``camera/image`` (CameraImage, bgr8): one frame every 1 / ``camera_hz`` s of sim time, ``seq`` from 0,
+        ``stamp_ns`` = sim time of capture, plus the mount's ``hfov_deg`` and ``pitch_deg``.
+    ``state`` (VehicleState): with every frame (same seq and stamp); after the flight (LANDED or CRASHED),
+        every 1 / ``end_state_hz`` s of wall time until stopped, so late listeners see how it ended.
+
+Clocks (``clock``):
+    realtime: paced to the wall clock. A frame is computed as soon as the previous one is out and published when the
+        wall clock reaches its stamp; commands that arrive meanwhile act from that frame on. Failsafe: no cmd_vel for
+        ``failsafe_s`` of wall time while following -> HOVER (logged once), back to FOLLOW when commands return.
+    lockstep: after publishing frame N, wait for the cmd_vel with frame_seq N, up to ``lockstep_timeout_s``; on
+        timeout keep the last command and count a late frame (logged at most once a second). The same failsafe
+        runs on sim time: no answered frame for ``failsafe_s`` of sim time -> HOVER.
+
+Config keys (services/camera_sim/settings.py, defaults in default.yaml; env MAVLINE_CAMERA_SIM_<KEY>, CLI --key):
+world, clock, physics_hz, camera_hz, width, height, hfov_deg, pitch_deg, camera_drop_m, altitude_m, min_altitude_m,
+max_altitude_m, takeoff_speed_mps, landing_speed_mps, follow_tolerance_m, max_tilt_deg, max_speed_mps,
+max_climb_mps, max_yaw_rate_rps, drag_n_per_mps, crash_speed_mps, lockstep_timeout_s, failsafe_s, max_flight_s,
+wait_for_services_s, end_state_hz, image_noise_std, seed; plus the connection flags of common/config.py.
+See docs/camera_sim.md.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from common import topics
+from common.config import ConfigError
+from common.messages import CameraImage, FlightRequest, Phase, Request, VehicleState, VelocityCommand
+from common.node import Node, Received, service_main
+from common.track import TrackError, load_track
+from services.camera_sim.settings import Clock, SimSettings
+from services.camera_sim.sim import FlightPhase, Frame, SimState, Simulation, VelocitySetpoint
+
+log = logging.getLogger(__name__)
+
+DEFAULTS = Path(__file__).resolve().parent / "default.yaml"
+PARTNERS = ("detector", "navigator")  # services the flight needs before it takes off
+LATE_LOG_INTERVAL_S = 1.0
+BEHIND_SLACK_S = 0.1  # realtime: further behind the wall clock than this, stop trying to catch up
+SUMMARY_INTERVAL_S = 10.0
+
+
+def to_setpoint(command: VelocityCommand) -> VelocitySetpoint:
+    return VelocitySetpoint(command.vx, command.vy, command.vz, command.yaw_rate)
+
+
+def to_message(state: SimState, seq: int | None = None) -> VehicleState:
+    return VehicleState(state.seq if seq is None else seq, state.stamp_ns, state.position, state.velocity, state.rpy,
+                        state.yaw_rate, Phase(state.phase.value))
+
+
+class SimShell:
+    """The loop around one :class:`Simulation`: inbox handling, pacing, failsafe, publishing."""
+
+    def __init__(self, node: Node, settings: SimSettings, sim: Simulation) -> None:
+        self.node = node
+        self.settings = settings
+        self.sim = sim
+        self.cmd_name = node.subscribe(topics.CMD_VEL)
+        self.request_name = node.subscribe(topics.REQUEST)
+        self.alive_name = node.subscribe_liveliness("alive", topics.alive_pattern(node.vehicle_id))
+        self.image_pub = node.publisher(topics.CAMERA_IMAGE)
+        self.state_pub = node.publisher(topics.STATE)
+        self.present: set[str] = set()
+        self.last_command: VelocityCommand | None = None
+        self.last_command_wall_s = time.monotonic()
+        self.answered: VelocityCommand | None = None  # lockstep: the answer to the frame being waited for
+        self.awaited_seq: int | None = None
+        self.failsafe = False
+        self.late_frames = 0
+        self._late_unlogged = 0
+        self._late_logged_s = -1e9
+        self.frames = 0
+        self.state_seq = 0
+        self._wall_start_s = time.monotonic()
+        self._sim_start_s = 0.0
+        self._summary_s = time.monotonic()
+
+    # -- inbox ----------------------------------------------------------------------------------------------
+    def handle(self, received: Received) -> None:
+        if received.name == self.cmd_name:
+            command = self.node.decode(topics.CMD_VEL, received)
+            if isinstance(command, VelocityCommand):
+                self._on_command(command)
+        elif received.name == self.request_name:
+            request = self.node.decode(topics.REQUEST, received)
+            if isinstance(request, FlightRequest) and request.request == Request.LAND:
+                if self.sim.request_land(f"requested: {request.reason}"):
+                    self.log_events()
+                else:
+                    log.info("land request (%s) ignored: already %s", request.reason, self.sim.phase)
+        elif received.name == self.alive_name:
+            service = received.key.rsplit("/", 1)[-1]
+            if service == self.node.service:
+                return
+            if received.payload == b"+" and service not in self.present:
+                self.present.add(service)
+                log.info("%s is up", service)
+            elif received.payload == b"-" and service in self.present:
+                self.present.discard(service)
+                log.warning("%s is gone", service)
+
+    def _on_command(self, command: VelocityCommand) -> None:
+        if self.settings.clock == Clock.LOCKSTEP:
+            if command.frame_seq == self.awaited_seq:
+                self.answered = command
+            return  # other frames' commands (repeats, stragglers) must not change a deterministic run
+        self.last_command = command
+        self.last_command_wall_s = time.monotonic()
+        self.sim.set_command(to_setpoint(command))
+        self._set_failsafe(False, "commands are back")
+
+    def drain_until(self, deadline_s: float) -> None:
+        """Handle inbox items until the wall clock reaches deadline_s (monotonic) or the node stops."""
+        while self.node.running:
+            remaining = deadline_s - time.monotonic()
+            received = self.node.inbox.get(timeout_s=max(remaining, 0.0))
+            if received is not None:
+                self.handle(received)
+            elif remaining <= 0.0:
+                return
+
+    # -- pieces of the loop ---------------------------------------------------------------------------------
+    def wait_for_partners(self) -> None:
+        """Wait until the detector and navigator are up and someone listens to the camera, or the time is up."""
+        deadline = time.monotonic() + self.settings.wait_for_services_s
+        while self.node.running and time.monotonic() < deadline:
+            if all(p in self.present for p in PARTNERS) and self.image_pub.has_subscribers:
+                log.info("detector and navigator are up: taking off")
+                return
+            received = self.node.inbox.get(timeout_s=0.05)
+            if received is not None:
+                self.handle(received)
+        if self.node.running:
+            missing = [p for p in PARTNERS if p not in self.present]
+            log.warning("taking off without %s after %.1f s", ", ".join(missing) or "a camera subscriber",
+                        self.settings.wait_for_services_s)
+
+    def publish(self, frame: Frame) -> None:
+        s = self.settings
+        self.image_pub.put(CameraImage.from_array(frame.seq, frame.stamp_ns, frame.image_bgr, s.hfov_deg,
+                                                  s.pitch_deg))
+        self.state_pub.put(to_message(frame.state, self.state_seq))
+        self.state_seq += 1
+        self.frames += 1
+
+    def log_events(self) -> None:
+        for event in self.sim.pop_events():
+            level = logging.WARNING if event.new == FlightPhase.CRASHED else logging.INFO
+            log.log(level, "t=%.2f s: %s -> %s (%s)", event.stamp_ns / 1e9, event.old, event.new, event.reason)
+            if event.new == FlightPhase.FOLLOW and event.old == FlightPhase.TAKEOFF:
+                # The failsafe's clock starts when there is something to follow.
+                self.last_command_wall_s = max(self.last_command_wall_s, time.monotonic())
+
+    def _set_failsafe(self, on: bool, reason: str) -> None:
+        if on == self.failsafe:
+            return
+        if self.sim.set_hover(on, reason):
+            self.failsafe = on
+            if on:
+                log.warning("failsafe: %s -> hover", reason)
+            else:
+                log.info("failsafe over: %s -> follow", reason)
+            self.log_events()
+
+    def _count_late(self, seq: int) -> None:
+        self.late_frames += 1
+        self._late_unlogged += 1
+        now = time.monotonic()
+        if now - self._late_logged_s >= LATE_LOG_INTERVAL_S:
+            log.warning("no cmd_vel for frame %d within %.2f s: %d late frame(s) since the last report, %d in all",
+                        seq, self.settings.lockstep_timeout_s, self._late_unlogged, self.late_frames)
+            self._late_logged_s = now
+            self._late_unlogged = 0
+
+    def _summary(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self._summary_s < SUMMARY_INTERVAL_S:
+            return
+        self._summary_s = now
+        wall = max(now - self._wall_start_s, 1e-9)
+        log.info("t=%.1f s sim, %d frames, %.2f sim s per wall s, %d late frame(s), phase %s", self.sim.time_s,
+                 self.frames, (self.sim.time_s - self._sim_start_s) / wall, self.late_frames, self.sim.phase)
+
+    # -- the loops ------------------------------------------------------------------------------------------
+    def run(self) -> None:
+        self.wait_for_partners()
+        self._wall_start_s = time.monotonic()
+        self._sim_start_s = self.sim.time_s
+        self.last_command_wall_s = time.monotonic()
+        if self.settings.clock == Clock.LOCKSTEP:
+            self.run_lockstep()
+        else:
+            self.run_realtime()
+        if self.node.running:
+            self._summary(force=True)
+            self.run_after_flight()
+
+    def run_realtime(self) -> None:
+        sim, s = self.sim, self.settings
+        behind_logged_s = -1e9
+        while self.node.running and not sim.flight_over:
+            frame = sim.advance_to_next_frame()
+            self.log_events()
+            publish_at = self._wall_start_s + (frame.stamp_ns / 1e9 - self._sim_start_s)
+            lag = time.monotonic() - publish_at
+            if lag > BEHIND_SLACK_S:  # slower than real time: slip the schedule rather than sprint to catch up
+                self._wall_start_s += lag
+                if time.monotonic() - behind_logged_s > SUMMARY_INTERVAL_S:
+                    log.warning("%.0f ms behind the wall clock at t=%.2f s: slipping", lag * 1e3, sim.time_s)
+                    behind_logged_s = time.monotonic()
+            else:
+                self.drain_until(publish_at)
+            self.publish(frame)
+            if (sim.phase == FlightPhase.FOLLOW
+                    and time.monotonic() - self.last_command_wall_s > s.failsafe_s):
+                self._set_failsafe(True, f"no cmd_vel for {s.failsafe_s:g} s")
+            self._summary()
+
+    def run_lockstep(self) -> None:
+        sim, s = self.sim, self.settings
+        last_answer_s = sim.time_s
+        while self.node.running and not sim.flight_over:
+            frame = sim.advance_to_next_frame()
+            self.log_events()
+            self.awaited_seq, self.answered = frame.seq, None
+            self.publish(frame)
+            deadline = time.monotonic() + s.lockstep_timeout_s
+            while self.node.running and self.answered is None:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0:
+                    break
+                received = self.node.inbox.get(timeout_s=remaining)
+                if received is not None:
+                    self.handle(received)
+            if self.answered is not None:
+                sim.set_command(to_setpoint(self.answered))
+                self.last_command = self.answered
+                last_answer_s = sim.time_s
+                self._set_failsafe(False, f"frame {frame.seq} answered")
+            elif self.node.running:
+                self._count_late(frame.seq)
+                if sim.phase == FlightPhase.FOLLOW and sim.time_s - last_answer_s > s.failsafe_s:
+                    self._set_failsafe(True, f"no answered frame for {s.failsafe_s:g} s of sim time")
+            self._summary()
+        self.awaited_seq = None
+
+    def run_after_flight(self) -> None:
+        """The flight is over: repeat the final state every 1 / end_state_hz s until stopped."""
+        log.info("flight over (%s): %s; publishing the final state at %g Hz", self.sim.phase, self.sim.end_reason,
+                 self.settings.end_state_hz)
+        period_s = 1.0 / self.settings.end_state_hz
+        while self.node.running:
+            self.state_pub.put(to_message(self.sim.state(), self.state_seq))
+            self.state_seq += 1
+            self.drain_until(time.monotonic() + period_s)
+
+
+def run(node: Node, settings: SimSettings) -> int:
+    """The service: build the simulation for ``settings.world`` and fly until stopped."""
+    try:
+        track = load_track(settings.world)
+    except TrackError as exc:
+        raise ConfigError(str(exc)) from None
+    sim = Simulation(track, settings)
+    try:
+        log.info("world %s (%s): %d line(s), %d obstacle(s); clock %s; camera %dx%d at %g Hz, hfov %g deg, "
+                 "pitch %g deg", track.name, track.source_file, len(track.lines), len(track.obstacles),
+                 settings.clock, settings.width, settings.height, settings.camera_hz, settings.hfov_deg,
+                 settings.pitch_deg)
+        SimShell(node, settings, sim).run()
+    finally:
+        sim.close()
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return service_main("camera_sim", SimSettings, run, argv, defaults_file=DEFAULTS,
+                        description="Simulated quadrotor with an onboard camera (pybullet)")
