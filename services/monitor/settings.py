@@ -1,0 +1,58 @@
+"""The monitor's settings: one frozen dataclass, loaded by ``common.config`` (defaults < default.yaml < --config <
+MAVLINE_MONITOR_<FIELD> < --field-name)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from common.messages import VelocityCommand
+from common.track import load_track
+from services.navigator.settings import Policy
+
+
+@dataclass(frozen=True)
+class MonitorSettings:
+    world: str = field(default="env1", metadata={
+        "help": "built-in world (env1, env2) or track file: the route that progress and cross-track error use"})
+    laps: int = field(default=1, metadata={"help": "laps to fly on a closed route (ignored on an open one)"})
+    policy: str = field(default=Policy.PAPER.value, metadata={
+        "help": "navigator policy, recorded in metrics.json (pass the navigator's)"})
+    speed_mps: float = field(default=0.2, metadata={
+        "help": "navigator forward speed, m/s, recorded in metrics.json (pass the navigator's)"})
+    out_dir: str = field(default="runs", metadata={
+        "help": "folder that receives <UTC time>-<world>/ run folders (unless run_dir is given)"})
+    run_dir: str | None = field(default=None, metadata={"help": "exact run folder to write (overrides out_dir)"})
+    timeout_s: float | None = field(default=None, metadata={
+        "help": "wall seconds after the monitor starts at which it asks the vehicle to land (none = no limit)"})
+    end_tolerance_m: float = field(default=0.5, metadata={
+        "help": "an open route counts as completed once progress >= its length minus this, m"})
+    target_altitude_m: float = field(default=1.0, metadata={
+        "help": "altitude the vehicle should hold, m (for the altitude error in metrics.json)"})
+    exit_on_end: bool = field(default=True, metadata={
+        "help": "exit when the run folder is written (0 completed, 1 not); false: keep publishing stats"})
+    rate_window_s: float = field(default=1.0, metadata={"help": "sliding window of the topic rates, s"})
+    land_grace_s: float = field(default=30.0, metadata={
+        "help": "wall seconds to wait for a landing after the monitor asked for one, before ending the run anyway"})
+    status_interval_s: float = field(default=5.0, metadata={
+        "help": "wall seconds between status log lines when stderr is not a terminal"})
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first bad setting (a world that does not load is one)."""
+        load_track(self.world)  # TrackError is a ValueError with a one-line message
+        if self.laps < 1:
+            raise ValueError(f"laps {self.laps}: must be >= 1")
+        if self.policy not in tuple(Policy):
+            raise ValueError(f"policy {self.policy!r}: choose one of {', '.join(Policy)}")
+        if not 0.0 < self.speed_mps <= VelocityCommand.MAX_SPEED_MPS:
+            raise ValueError(f"speed_mps {self.speed_mps}: must be in (0, {VelocityCommand.MAX_SPEED_MPS}]")
+        if not self.out_dir:
+            raise ValueError("out_dir: must not be empty")
+        if self.run_dir == "":
+            raise ValueError("run_dir: must not be empty (leave it unset to use out_dir)")
+        if self.timeout_s is not None and self.timeout_s <= 0.0:
+            raise ValueError(f"timeout_s {self.timeout_s}: must be > 0 (or none)")
+        if self.end_tolerance_m < 0.0:
+            raise ValueError(f"end_tolerance_m {self.end_tolerance_m}: must be >= 0")
+        for name in ("target_altitude_m", "rate_window_s", "land_grace_s", "status_interval_s"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"{name} {getattr(self, name)}: must be > 0")

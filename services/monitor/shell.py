@@ -1,0 +1,274 @@
+"""The monitor: watches every topic of one vehicle, reports 1 Hz stats, ends the run and writes the run folder.
+
+Subscribes (all FIFO, every message counted): ``camera`` (CameraImage), ``state`` (VehicleState), ``line``
+(LineDetection), ``direction`` (Direction), ``cmd_vel`` (VelocityCommand), ``request`` (FlightRequest), ``stats``
+(MonitorStats, its own, for the rate table), and the liveliness tokens ``mav/<id>/alive/*`` of all services (logged
+when one appears or goes).
+Publishes: ``stats`` (MonitorStats) every second of wall time; ``request`` (FlightRequest LAND) once, with reason
+"laps done" when a closed route's laps are flown, or "timeout" after ``timeout_s``.
+
+The run ends at LANDED or CRASHED (after an airborne phase), or ``land_grace_s`` after the monitor's own land
+request if nothing landed; then the run folder is completed (metrics.json) and, with ``exit_on_end``, ``run``
+returns 0 if the run completed, else 1. Stopped early (SIGTERM, Ctrl-C), it still writes metrics.json, with
+``completed: false`` and ``end_reason: "stopped"``.
+
+Live status: one line on stderr updated in place every second when stderr is a terminal, else a log line every
+``status_interval_s``.
+
+Config keys (services/monitor/settings.py, defaults in default.yaml; env MAVLINE_MONITOR_<KEY>, CLI --key):
+world, laps, policy, speed_mps, out_dir, run_dir, timeout_s, end_tolerance_m, target_altitude_m, exit_on_end,
+rate_window_s, land_grace_s, status_interval_s; plus the connection flags of common/config.py. See docs/monitor.md.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from collections.abc import Sequence
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from common import topics
+from common.messages import (CameraImage, Direction, FlightRequest, LineDetection, MonitorStats, Phase, Request,
+                             VehicleState, VelocityCommand)
+from common.node import Node, Publisher, Received, service_main
+from common.track import RouteFollower, Track, load_track
+from services.monitor.rates import TopicRates
+from services.monitor.record import RunFolder, auto_run_dir
+from services.monitor.settings import MonitorSettings
+from services.monitor.stats import NS_PER_S, FlightStats, FrameLog, FrameRecord, RunEnd, progress_pct
+
+log = logging.getLogger(__name__)
+
+DEFAULTS = Path(__file__).resolve().parent / "default.yaml"
+TICK_NS = NS_PER_S  # stats, rates.csv and the status line: once a second of wall time
+ALIVE = "alive"
+
+
+class MonitorLoop:
+    """The monitor's state for one run: routes each message to the core pieces and their results to the outputs."""
+
+    def __init__(self, node: Node, settings: MonitorSettings, track: Track, start_wall_ns: int) -> None:
+        self.node = node
+        self.settings = settings
+        self.track = track
+        self.start_wall_ns = start_wall_ns
+        self.started_utc = datetime.now(timezone.utc)
+        route = track.route
+        if settings.laps > 1 and not route.closed:
+            log.warning("laps=%d ignored: the route of %s is open", settings.laps, track.name)
+        self.follower = RouteFollower(route)
+        self.run_end = RunEnd(route.length_m, route.closed, settings.laps, settings.end_tolerance_m,
+                              settings.timeout_s, settings.land_grace_s)
+        self.flight = FlightStats(target_altitude_m=settings.target_altitude_m)
+        self.frames = FrameLog()
+        self.rates = TopicRates([topic.name for topic in topics.TOPICS], settings.rate_window_s)
+        run_dir = Path(settings.run_dir) if settings.run_dir else auto_run_dir(settings.out_dir, settings.world,
+                                                                               self.started_utc)
+        self.folder = RunFolder(run_dir, self.rates.names, start_wall_ns)
+        self.stats_pub: Publisher = node.publisher(topics.STATS)
+        self.request_pub: Publisher = node.publisher(topics.REQUEST)
+        self.sim_now_ns = 0  # the newest stamp on any topic: the sim clock as far as the monitor knows
+        self.last_state: VehicleState | None = None
+        self.progress_m = 0.0
+        self.xte_m: float | None = None
+        self.land_requests: list[dict[str, Any]] = []
+        self.services_seen: set[str] = set()
+        self.finished = False
+        self._request_seq = 0
+        self._tty = sys.stderr.isatty()
+        self._next_status_log_ns = start_wall_ns
+        log.info("run folder %s; route %s: %.2f m, %s", run_dir, track.name, route.length_m,
+                 f"closed, {self.run_end.laps} lap(s)" if route.closed else "open")
+
+    # -- inputs -----------------------------------------------------------------------------------------------
+    def on_received(self, received: Received, wall_ns: int) -> None:
+        if received.name == ALIVE:
+            self._on_alive(received.key, received.payload == b"+")
+            return
+        topic = topics.BY_NAME[received.name]
+        message = self.node.decode(topic, received)
+        if message is None:
+            return
+        self.rates.add(topic.name, wall_ns, message.stamp_ns)
+        self.sim_now_ns = max(self.sim_now_ns, message.stamp_ns)
+        if self.finished:
+            return  # the flight is over: keep the rates for the stats, record nothing more
+        if isinstance(message, VehicleState):
+            self._on_state(message, wall_ns)
+        elif isinstance(message, CameraImage):
+            self.frames.add_frame(message.seq, wall_ns)
+            self.flight.add_camera_frame(message.seq)
+        elif isinstance(message, LineDetection):
+            self.frames.add_line(message, wall_ns)
+            self.flight.add_line(message.found, self.phase is Phase.FOLLOW)
+        elif isinstance(message, Direction):
+            self.frames.add_direction(message, wall_ns)
+        elif isinstance(message, VelocityCommand):
+            self.frames.add_cmd(message, wall_ns)
+        elif isinstance(message, FlightRequest):
+            log.info("land requested: %s (sim %.2f s)", message.reason, message.stamp_ns / NS_PER_S)
+            self.land_requests.append({"sim_s": message.stamp_ns / NS_PER_S, "reason": message.reason})
+        for record in self.frames.pop_finished(wall_ns):
+            self._on_frame_record(record)
+
+    def _on_alive(self, key: str, appeared: bool) -> None:
+        service = key.rsplit("/", 1)[-1]
+        if appeared:
+            self.services_seen.add(service)
+        log.info("%s %s", service, "is up" if appeared else "went away")
+
+    def _on_state(self, state: VehicleState, wall_ns: int) -> None:
+        if self.last_state is None or state.phase != self.last_state.phase:
+            log.info("phase %s (sim %.2f s)", state.phase, state.stamp_ns / NS_PER_S)
+        self.last_state = state
+        self.progress_m, self.xte_m = self.follower.update(state.position[:2])
+        self.flight.add_state(state.stamp_ns, state.phase, state.position[2], self.xte_m, wall_ns)
+        self.folder.write_state(wall_ns, state, self.progress_m, self.xte_m)
+        reason = self.run_end.on_state(state.phase, self.progress_m, self._wall_s(wall_ns))
+        if reason is not None:
+            self._request_landing(reason, state.stamp_ns)
+        if self.run_end.ended:
+            self.flight.end(state.stamp_ns, wall_ns)
+
+    def _on_frame_record(self, record: FrameRecord) -> None:
+        self.flight.add_frame_record(record)
+        self.folder.write_line(record)
+
+    # -- once a second ------------------------------------------------------------------------------------------
+    def tick(self, wall_ns: int) -> None:
+        rates_hz, sim_rates_hz = self.rates.snapshot(wall_ns, self.sim_now_ns)
+        self.stats_pub.put(MonitorStats(
+            stamp_ns=self.sim_now_ns,
+            rates_hz=rates_hz,
+            sim_rates_hz=sim_rates_hz,
+            altitude_m=self.last_state.position[2] if self.last_state is not None else None,
+            xte_m=self.xte_m,
+            progress_m=self.progress_m,
+            progress_pct=progress_pct(self.progress_m, self.run_end.target_m),
+            phase=self.phase.value if self.phase is not None else "unknown",
+            invalid=dict(self.node.invalid.counts),
+        ))
+        if self.finished:
+            return
+        self.flight.add_rate_sample(self.phase is Phase.FOLLOW, rates_hz, sim_rates_hz)
+        self.folder.write_rates(wall_ns, self.sim_now_ns if self.last_state is not None else None, rates_hz,
+                                sim_rates_hz)
+        reason = self.run_end.on_clock(self._wall_s(wall_ns))
+        if reason is not None:
+            self._request_landing(reason, self.sim_now_ns)
+        if self.run_end.ended and self.flight.end_wall_ns is None:
+            self.flight.end(self.flight.last_stamp_ns, wall_ns)  # gave up waiting for a landing
+        for record in self.frames.pop_finished(wall_ns):
+            self._on_frame_record(record)
+        self._status(wall_ns, rates_hz.get(topics.CAMERA_IMAGE.name, 0.0))
+
+    def _status(self, wall_ns: int, camera_fps: float) -> None:
+        state = self.last_state
+        if state is None:
+            line = f"waiting for {topics.STATE.key(self.node.vehicle_id)}"
+        else:
+            xte = "n/a" if self.xte_m is None else f"{self.xte_m:.3f} m"
+            line = (f"{state.phase.value:<8} sim {state.stamp_ns / NS_PER_S:7.1f} s  "
+                    f"progress {progress_pct(self.progress_m, self.run_end.target_m):5.1f} %  "
+                    f"alt {state.position[2]:.2f} m  xte {xte}  camera {camera_fps:4.1f} fps")
+        if self._tty:
+            sys.stderr.write(f"\r{line}\x1b[K")
+            sys.stderr.flush()
+        elif wall_ns >= self._next_status_log_ns:
+            log.info("%s", line)
+            self._next_status_log_ns = wall_ns + round(self.settings.status_interval_s * NS_PER_S)
+
+    # -- outputs ------------------------------------------------------------------------------------------------
+    def _request_landing(self, reason: str, stamp_ns: int) -> None:
+        self.request_pub.put(FlightRequest(self._request_seq, stamp_ns, Request.LAND, reason))
+        self._request_seq += 1
+        log.info("asking the vehicle to land: %s", reason)
+
+    def finish(self, wall_ns: int) -> Path:
+        """Complete the run folder (called once: at the end of the flight, or when the monitor stops)."""
+        self.run_end.stop()  # no-op if the flight already ended
+        if self.flight.end_wall_ns is None:
+            self.flight.end(self.flight.last_stamp_ns, wall_ns)
+        for record in self.frames.pop_all():
+            self._on_frame_record(record)
+        path = self.folder.write_metrics(self.metrics(wall_ns))
+        self.folder.close()
+        self.finished = True
+        if self._tty:
+            sys.stderr.write("\n")
+        log.info("run %s (%s): %.1f %% of the route; metrics in %s", self.run_end.end_reason,
+                 "completed" if self.run_end.completed else "not completed", self.run_end.completion_pct, path)
+        return path
+
+    def metrics(self, wall_ns: int) -> dict[str, Any]:
+        settings, route, run_end = self.settings, self.track.route, self.run_end
+        return {
+            "format": "mavline-metrics/1",
+            "world": settings.world,
+            "track_name": self.track.name,
+            "route_length_m": route.length_m,
+            "route_closed": route.closed,
+            "laps": run_end.laps,
+            "target_m": run_end.target_m,
+            "policy": settings.policy,
+            "speed_mps": settings.speed_mps,
+            "target_altitude_m": settings.target_altitude_m,
+            "end_tolerance_m": settings.end_tolerance_m,
+            "timeout_s": settings.timeout_s,
+            "started_utc": self.started_utc.isoformat(timespec="seconds"),
+            "end_reason": run_end.end_reason,
+            "completed": run_end.completed,
+            "completion_pct": run_end.completion_pct,
+            "progress_m": run_end.progress_max_m,
+            "crashed": run_end.crashed,
+            **self.flight.metrics(),
+            "monitor_wall_time_s": (wall_ns - self.start_wall_ns) / NS_PER_S,
+            "invalid": dict(self.node.invalid.counts),
+            "land_requests": self.land_requests,
+            "services_seen": sorted(self.services_seen),
+        }
+
+    # -- helpers --------------------------------------------------------------------------------------------------
+    @property
+    def phase(self) -> Phase | None:
+        return self.last_state.phase if self.last_state is not None else None
+
+    def _wall_s(self, wall_ns: int) -> float:
+        return (wall_ns - self.start_wall_ns) / NS_PER_S
+
+
+def run(node: Node, settings: MonitorSettings) -> int:
+    track = load_track(settings.world)
+    start_wall_ns = time.monotonic_ns()
+    for topic in topics.TOPICS:
+        node.subscribe(topic)  # FIFO: every message counts toward the rates
+    node.subscribe_liveliness(ALIVE, topics.alive_pattern(node.vehicle_id))
+    loop = MonitorLoop(node, settings, track, start_wall_ns)
+    next_tick_ns = start_wall_ns + TICK_NS
+    try:
+        while node.running:
+            received = node.inbox.get(timeout_s=max(0.0, (next_tick_ns - time.monotonic_ns()) / NS_PER_S))
+            now_ns = time.monotonic_ns()
+            if received is not None:
+                loop.on_received(received, now_ns)
+            if now_ns >= next_tick_ns:
+                loop.tick(now_ns)
+                next_tick_ns += TICK_NS
+                if next_tick_ns <= now_ns:  # fell behind (a long stall): skip the missed ticks
+                    next_tick_ns = now_ns + TICK_NS
+            if loop.run_end.ended and not loop.finished:
+                loop.finish(now_ns)
+                if settings.exit_on_end:
+                    return 0 if loop.run_end.completed else 1
+    finally:
+        if not loop.finished:
+            loop.finish(time.monotonic_ns())  # stopped before the flight ended: still leave metrics.json
+    return 0 if loop.run_end.completed else 1
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return service_main("monitor", MonitorSettings, run, argv, defaults_file=DEFAULTS,
+                        description="Topic rates, altitude, cross-track error, end of the run, run folder.")
