@@ -44,6 +44,9 @@ log = logging.getLogger(__name__)
 
 DEFAULTS = Path(__file__).resolve().parent / "default.yaml"
 TICK_NS = NS_PER_S  # stats, rates.csv and the status line: once a second of wall time
+# After the flight ends, keep listening this long before writing metrics: the detections and commands of the last
+# frames are still on their way (topics are not ordered with respect to each other).
+END_SETTLE_NS = 300_000_000
 ALIVE = "alive"
 
 
@@ -130,7 +133,7 @@ class MonitorLoop:
         reason = self.run_end.on_state(state.phase, self.progress_m, self._wall_s(wall_ns))
         if reason is not None:
             self._request_landing(reason, state.stamp_ns)
-        if self.run_end.ended:
+        if self.run_end.ended and self.flight.end_wall_ns is None:
             self.flight.end(state.stamp_ns, wall_ns)
 
     def _on_frame_record(self, record: FrameRecord) -> None:
@@ -192,7 +195,7 @@ class MonitorLoop:
         self.run_end.stop()  # no-op if the flight already ended
         if self.flight.end_wall_ns is None:
             self.flight.end(self.flight.last_stamp_ns, wall_ns)
-        for record in self.frames.pop_all():
+        for record in self.frames.pop_all(wall_ns):
             self._on_frame_record(record)
         path = self.folder.write_metrics(self.metrics(wall_ns))
         self.folder.close()
@@ -250,7 +253,10 @@ def run(node: Node, settings: MonitorSettings) -> int:
     next_tick_ns = start_wall_ns + TICK_NS
     try:
         while node.running:
-            received = node.inbox.get(timeout_s=max(0.0, (next_tick_ns - time.monotonic_ns()) / NS_PER_S))
+            wake_ns = next_tick_ns
+            if loop.run_end.ended and not loop.finished:
+                wake_ns = min(wake_ns, loop.flight.end_wall_ns + END_SETTLE_NS)
+            received = node.inbox.get(timeout_s=max(0.0, (wake_ns - time.monotonic_ns()) / NS_PER_S))
             now_ns = time.monotonic_ns()
             if received is not None:
                 loop.on_received(received, now_ns)
@@ -259,7 +265,7 @@ def run(node: Node, settings: MonitorSettings) -> int:
                 next_tick_ns += TICK_NS
                 if next_tick_ns <= now_ns:  # fell behind (a long stall): skip the missed ticks
                     next_tick_ns = now_ns + TICK_NS
-            if loop.run_end.ended and not loop.finished:
+            if loop.run_end.ended and not loop.finished and now_ns - loop.flight.end_wall_ns >= END_SETTLE_NS:
                 loop.finish(now_ns)
                 if settings.exit_on_end:
                     return 0 if loop.run_end.completed else 1

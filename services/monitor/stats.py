@@ -171,6 +171,7 @@ class FrameRecord:
     cmd: VelocityCommand | None = None
     cmd_wall_ns: int | None = None
     cmd_late: bool = False  # the first command came after a newer camera frame had already arrived
+    cut_off: bool = False  # still waiting for answers when the run ended: what is missing was not necessarily lost
 
     @property
     def complete(self) -> bool:
@@ -249,9 +250,15 @@ class FrameLog:
             out.append(self._finish(frame_seq))
         return out
 
-    def pop_all(self) -> list[FrameRecord]:
-        """Every pending record, finished or not, in frame order (at the end of the run)."""
-        return [self._finish(frame_seq) for frame_seq in sorted(self._pending)]
+    def pop_all(self, now_wall_ns: int) -> list[FrameRecord]:
+        """Every pending record, finished or not, in frame order (at the end of the run).
+
+        Incomplete records younger than ``max_age_s`` are marked ``cut_off``.
+        """
+        records = [self._finish(frame_seq) for frame_seq in sorted(self._pending)]
+        for record in records:
+            record.cut_off = not record.complete and now_wall_ns - record.created_wall_ns < self.max_age_ns
+        return records
 
     def _finish(self, frame_seq: int) -> FrameRecord:
         if len(self._finished) == self._finished.maxlen:
@@ -332,8 +339,10 @@ class FlightStats:
             self.sim_rate_samples_hz[name].append(value)
 
     def add_frame_record(self, record: FrameRecord) -> None:
-        if record.camera_wall_ns is None:
-            return  # the monitor missed the frame itself: nothing to say about the loop's answer to it
+        if record.camera_wall_ns is None or record.cut_off:
+            # The monitor missed the frame itself, or the run ended before the answers could arrive: nothing to
+            # say about the loop's answer to it.
+            return
         if record.line is None:
             self.frames_without_line += 1
         if record.cmd is None:

@@ -201,7 +201,17 @@ def test_frame_log_joins_in_order_ages_out_and_ignores_repeats() -> None:
     assert finished[1].cmd_latency_ms == pytest.approx(45 - 33)
     assert finished[1].cmd_late  # frame 2 had arrived before frame 1's command
     log.add_cmd(VelocityCommand(1, 1, FRAME_NS, 0.2, 0.0, 0.0, 0.0), 1100 * ms)  # a repeat: ignored
-    assert [r.frame_seq for r in log.pop_all()] == [2]
+    log.add_frame(3, 1500 * ms)
+    remaining = log.pop_all(1600 * ms)
+    assert [(r.frame_seq, r.cut_off) for r in remaining] == [(2, False), (3, True)]
+    flight = FlightStats()
+    for record in [*finished, *remaining]:
+        flight.add_frame_record(record)
+    metrics = flight.metrics()
+    # Frame 0 got no detection and frame 2 nothing at all; frame 3 was cut off by the end of the run.
+    assert (metrics["frames_without_line"], metrics["frames_without_cmd"]) == (2, 2)
+    assert metrics["cmd_late_frames"] == 1
+    assert metrics["latency_frame_to_cmd_ms_median"] == pytest.approx(12.0)
 
 
 # -- the run folder ---------------------------------------------------------------------------------------------
@@ -215,7 +225,7 @@ def test_run_folder_files_and_columns(tmp_path: Path) -> None:
     log.add_direction(Direction(0, 3, 3 * FRAME_NS, Command.LEFT), 0)
     log.add_cmd(VelocityCommand(0, 3, 3 * FRAME_NS, 0.0, 0.0, 0.0, 0.4), 2_000_000)
     log.add_line(line(4, found=False), 0)
-    for record in log.pop_all():
+    for record in log.pop_all(0):
         folder.write_line(record)
     folder.write_rates(12 * NS, 2 * NS, {"camera": 30.0, "state": 29.0}, {"camera": 30.0, "state": 30.0})
     folder.write_metrics({"completed": True, "nan": float("nan")})
