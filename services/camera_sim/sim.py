@@ -152,6 +152,11 @@ class Simulation:
 
     # -- properties -----------------------------------------------------------------------------------------
     @property
+    def client(self) -> BulletClient:
+        """The pybullet client this simulation runs in."""
+        return self._p
+
+    @property
     def phase(self) -> FlightPhase:
         return self._phase
 

@@ -91,12 +91,18 @@ def _draw_stroke(image: np.ndarray, piece_px: np.ndarray, width_px: float, bgr: 
     (cv2's thick lines have round caps, which would lengthen every dash by the line's width).
     """
     scale = 1 << _SUBPIXEL_BITS
-    half = width_px / 2.0
-    for a, b in zip(piece_px[:-1], piece_px[1:]):
+    # cv2 fills every texel whose centre lies on or inside a polygon, which paints one texel more than the true
+    # width; half a texel off each side gives the right coverage.
+    half = max(width_px / 2.0 - 0.5, 0.0)
+    last = len(piece_px) - 2
+    for i, (a, b) in enumerate(zip(piece_px[:-1], piece_px[1:])):
         d = b - a
         length = math.hypot(d[0], d[1])
         if length < 1e-9:
             continue
+        along = d / length * 0.5
+        a = a + along if i == 0 and not round_start else a
+        b = b - along if i == last and not round_end else b
         n = np.array([-d[1], d[0]]) / length * half
         quad = np.array([a + n, b + n, b - n, a - n])
         cv2.fillConvexPoly(image, np.round(quad * scale).astype(np.int32), bgr, cv2.LINE_AA, _SUBPIXEL_BITS)
@@ -162,11 +168,37 @@ def _floor_mesh(extent_m: tuple[float, float, float, float]) -> tuple[list, list
     return vertices, indices, uvs
 
 
+def _box_mesh(half_m: list[float]) -> tuple[list, list, list, list]:
+    """Vertices (24, 3) m, triangle indices, normals (24, 3) and uvs (24, 2) of a box centred on the origin.
+
+    TinyRenderer lights pybullet's own GEOM_BOX visual as if its normals were turned (a top face lit by a light along
+    +x), so the boxes are meshes with one outward normal per face instead.
+    """
+    vertices, normals, indices = [], [], []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            u, v = [a for a in range(3) if a != axis]
+            base = len(vertices)
+            for du, dv in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+                corner = [0.0, 0.0, 0.0]
+                corner[axis], corner[u], corner[v] = sign * half_m[axis], du * half_m[u], dv * half_m[v]
+                vertices.append(corner)
+                normals.append([sign if a == axis else 0.0 for a in range(3)])
+            # Wind each face counter-clockwise seen from outside (the way the floor's triangles go).
+            c0, c1, c2 = (np.array(vertices[base + i]) for i in range(3))
+            outward = float(np.cross(c1 - c0, c2 - c0) @ np.array(normals[base])) > 0.0
+            quad = [0, 1, 2, 0, 2, 3] if outward else [0, 2, 1, 0, 3, 2]
+            indices += [base + i for i in quad]
+    return vertices, indices, normals, [[0.0, 0.0]] * len(vertices)
+
+
 def _add_obstacle(client: BulletClient, obstacle: Obstacle) -> int:
     half = [s / 2.0 for s in obstacle.size]
     rgba = RACK_RGBA if obstacle.kind == "rack" else BOX_RGBA
     collision = client.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
-    visual = client.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=list(rgba))
+    vertices, indices, normals, uvs = _box_mesh(half)
+    visual = client.createVisualShape(pybullet.GEOM_MESH, vertices=vertices, indices=indices, normals=normals,
+                                      uvs=uvs, rgbaColor=list(rgba), specularColor=[0, 0, 0])
     return client.createMultiBody(
         baseMass=0.0,  # static
         baseCollisionShapeIndex=collision,
