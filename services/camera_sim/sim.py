@@ -13,7 +13,8 @@ and :meth:`Simulation.advance_to_next_frame` runs ticks until the next camera fr
 (render if due). Frame k is taken at the first tick whose time is >= k / camera_hz.
 
 Phases: TAKEOFF (climb over the start point to the altitude; FOLLOW once within ``follow_tolerance_m``), FOLLOW
-(track the velocity command), HOVER (hold position; the shell's failsafe, or when asked), LANDING (descend at
+(track the velocity command), HOVER (brake, then hold the position where it stopped; the shell's failsafe, or when
+asked), LANDING (descend at
 ``landing_speed_mps`` over the point where it was asked; LANDED at touchdown, rotors off), LANDED, CRASHED
 (contact with an obstacle, or the floor touched faster than ``crash_speed_mps``; rotors off). LANDED and CRASHED
 end the flight: later commands and requests are ignored.
@@ -42,6 +43,7 @@ from services.camera_sim.world import World, build_world
 
 CONTACT_DISTANCE_M = 1e-3  # a contact point counts when the bodies are this close or overlapping
 TAKEOFF_SETTLED_MPS = 0.1  # vertical speed under which the take-off counts as finished
+HOVER_LATCH_MPS = 0.05  # HOVER: horizontal speed under which the braking vehicle latches the position to hold
 
 
 class FlightPhase(enum.StrEnum):
@@ -146,6 +148,7 @@ class Simulation:
         self._command = VelocitySetpoint()
         self._target_z_m = rest_z  # the altitude the vertical loop holds; moved by take-off, landing and vz
         self._hold_xy_m: tuple[float, float] = (start.x, start.y)
+        self._hover_braking = False  # HOVER: still stopping, the position to hold is not latched yet
         self._events: list[PhaseChange] = []
         self.end_reason: str | None = None
         self.last_thrust_cmd_n = np.zeros(4)
@@ -239,7 +242,7 @@ class Simulation:
     def set_hover(self, hover: bool, reason: str) -> bool:
         """Switch FOLLOW -> HOVER (hold position) or HOVER -> FOLLOW; returns whether the phase changed."""
         if hover and self._phase == FlightPhase.FOLLOW:
-            self._hold_here()
+            self._hover_braking = True
             self._set_phase(FlightPhase.HOVER, reason)
             return True
         if not hover and self._phase == FlightPhase.HOVER:
@@ -310,7 +313,13 @@ class Simulation:
             self._target_z_m = min(self._target_z_m + vz * dt, s.altitude_m)
             setpoint = Setpoint((0.0, 0.0, vz), 0.0, self._target_z_m, self._hold_xy_m)
         elif self._phase == FlightPhase.HOVER:
-            setpoint = Setpoint((0.0, 0.0, 0.0), 0.0, self._target_z_m, self._hold_xy_m)
+            if self._hover_braking:  # brake first, then hold where it stopped (as PX4's hold does)
+                speed = math.hypot(state.velocity_mps[0], state.velocity_mps[1])
+                if speed < HOVER_LATCH_MPS:
+                    self._hover_braking = False
+                    self._hold_xy_m = (float(state.position_m[0]), float(state.position_m[1]))
+            hold = None if self._hover_braking else self._hold_xy_m
+            setpoint = Setpoint((0.0, 0.0, 0.0), 0.0, self._target_z_m, hold)
         else:  # LANDING: keep descending until touchdown (the target may go below the floor)
             vz = -s.landing_speed_mps
             self._target_z_m += vz * dt
