@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from common import topics
+from common.config import ConfigError
 from common.messages import (CameraImage, Direction, FlightRequest, LineDetection, MonitorStats, Phase, Request,
                              VehicleState, VelocityCommand)
 from common.node import Node, Publisher, Received, service_main
@@ -70,7 +71,10 @@ class MonitorLoop:
         self.rates = TopicRates([topic.name for topic in topics.TOPICS], settings.rate_window_s)
         run_dir = Path(settings.run_dir) if settings.run_dir else auto_run_dir(settings.out_dir, settings.world,
                                                                                self.started_utc)
-        self.folder = RunFolder(run_dir, self.rates.names, start_wall_ns)
+        try:
+            self.folder = RunFolder(run_dir, self.rates.names, start_wall_ns)
+        except OSError as exc:
+            raise ConfigError(f"run folder {run_dir}: cannot write ({exc.strerror or exc})") from None
         self.stats_pub: Publisher = node.publisher(topics.STATS)
         self.request_pub: Publisher = node.publisher(topics.REQUEST)
         self.sim_now_ns = 0  # the newest stamp on any topic: the sim clock as far as the monitor knows

@@ -300,8 +300,8 @@ class FlightStats:
     line_latency_ms: list[float] = field(default_factory=list)
     rate_samples_hz: dict[str, list[float]] = field(default_factory=lambda: collections.defaultdict(list))
     sim_rate_samples_hz: dict[str, list[float]] = field(default_factory=lambda: collections.defaultdict(list))
-    _last_found: bool | None = None
-    _last_camera_seq: int | None = None
+    _last_found: bool | None = field(default=None, init=False, repr=False)
+    _last_camera_seq: int | None = field(default=None, init=False, repr=False)
 
     def add_state(self, stamp_ns: int, phase: Phase, altitude_m: float, xte_m: float, wall_ns: int) -> None:
         self.states += 1

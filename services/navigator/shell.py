@@ -28,7 +28,7 @@ from pathlib import Path
 from common import topics
 from common.messages import Direction, FlightRequest, LineDetection, Request, VelocityCommand
 from common.node import Node, service_main
-from services.navigator.control import Controller, Output
+from services.navigator.control import Controller, Mode, Output
 from services.navigator.settings import NavigatorSettings
 
 log = logging.getLogger(__name__)
@@ -50,7 +50,7 @@ def run(node: Node, settings: NavigatorSettings) -> int:
     last_cmd: VelocityCommand | None = None
     last_direction_wall_s = 0.0
     next_repeat_wall_s = float("inf")  # no repetition before the first Direction
-    last_mode = None
+    last_mode: Mode | None = None
 
     while node.running:
         now_s = time.monotonic()
