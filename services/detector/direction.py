@@ -13,8 +13,8 @@ pixels lie in the lower part of the image, coming up from below the vehicle and 
 - the mask touches neither the left nor the right border (a corner, a bend or a crossing leaves by a side);
 - at most one strand crosses the bottom border (a U-turn shows two: the line comes back).
 
-END is said only after ``end_confirm_frames`` such frames in a row, so a glitch, a frame of glare or a dash gap
-cannot trigger it. Why a dash gap cannot fool the geometry on its own: for the next dash to be out of view, the
+END is said only after ``end_confirm_frames`` such frames in a row (frames without any detection are skipped, not
+counted), so a glitch, a frame of glare or a dash gap cannot trigger it; it then holds while the track lives. Why a dash gap cannot fool the geometry on its own: for the next dash to be out of view, the
 gap would have to span from the topmost pixel to beyond the top of the image, which at ``end_row_frac = 0.5`` is
 more than half of the visible floor (about 0.7 m at 1 m altitude with the default camera), far more than a 0.15 m
 gap.
@@ -87,10 +87,17 @@ def steer(centroid_x: float, width: int, dead_band_frac: float) -> Command:
 
 
 def decide(estimate: TrackEstimate, detection: Detection, params: DirectionParams, state: DirectionState) -> Command:
-    """The command for one frame; updates ``state`` (call once per frame, in order)."""
-    state.end_frames = state.end_frames + 1 if looks_like_end(detection, params) else 0
+    """The command for one frame; updates ``state`` (call once per frame, in order).
+
+    A frame in which the line was seen either counts towards the end (it looks like one) or resets the count. A
+    frame without a detection, which the tracker only predicts, does neither: it brings no evidence, so it can
+    neither interrupt a confirmation nor take back an END while the last bit of line passes under the vehicle.
+    """
     if not estimate.found or estimate.centroid is None:
+        state.reset()
         return Command.SEARCH
+    if detection.found:
+        state.end_frames = state.end_frames + 1 if looks_like_end(detection, params) else 0
     if state.end_frames >= params.end_confirm_frames:
         return Command.END
     return steer(estimate.centroid[0], detection.width, params.dead_band_frac)
