@@ -210,9 +210,13 @@ class SimShell:
     def run_realtime(self) -> None:
         sim, s = self.sim, self.settings
         behind_logged_s = -1e9
+        first = True
         while self.node.running and not sim.flight_over:
             frame = sim.advance_to_next_frame()
             self.log_events()
+            if first:  # the schedule starts when the first frame is ready, not before its render
+                self._wall_start_s = time.monotonic() - (frame.stamp_ns / 1e9 - self._sim_start_s)
+                first = False
             publish_at = self._wall_start_s + (frame.stamp_ns / 1e9 - self._sim_start_s)
             lag = time.monotonic() - publish_at
             if lag > BEHIND_SLACK_S:  # slower than real time: slip the schedule rather than sprint to catch up
@@ -236,6 +240,8 @@ class SimShell:
             self.log_events()
             self.awaited_seq, self.answered = frame.seq, None
             self.publish(frame)
+            if sim.flight_over:
+                break  # nothing left to command: no need to wait for an answer
             deadline = time.monotonic() + s.lockstep_timeout_s
             while self.node.running and self.answered is None:
                 remaining = deadline - time.monotonic()

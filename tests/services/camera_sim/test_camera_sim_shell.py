@@ -1,0 +1,202 @@
+"""camera_sim's shell over real Zenoh sessions on loopback (peer mode, explicit endpoints, no multicast).
+
+The test plays the navigator (and holds a detector token): it answers frames with cmd_vel and checks what the
+simulator publishes and when.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from camera_sim_helpers import yellow_mask
+from common import topics
+from common.config import CommonSettings, ZenohSettings
+from common.messages import CameraImage, FlightRequest, Phase, Request, VehicleState, VelocityCommand
+from common.node import Node, Publisher
+from common.track import load_track
+from services.camera_sim import shell
+from services.camera_sim.settings import SimSettings
+from services.camera_sim.sim import Simulation, VelocitySetpoint
+
+FRAME_TIMEOUT_S = 5.0
+SILENCE_S = 0.25  # long enough to see that nothing comes, well inside the lockstep timeout
+LOCKSTEP = SimSettings(clock="lockstep", width=160, height=120, lockstep_timeout_s=0.6, end_state_hz=10.0)
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@dataclass
+class Navigator:
+    """The test's side: one session subscribed to images and state, publishing cmd_vel and requests."""
+
+    node: Node
+    sim_node: Node
+    thread: threading.Thread
+    cmd_pub: Publisher
+    cmd_seq: int = 0
+    states: list[VehicleState] = field(default_factory=list)
+
+    def next_frame(self, timeout_s: float = FRAME_TIMEOUT_S) -> tuple[CameraImage | None, VehicleState | None]:
+        """The next camera frame and the state published with it (None, None if none within timeout_s)."""
+        image = state = None
+        deadline = time.monotonic() + timeout_s
+        while (image is None or state is None or state.seq != image.seq) and time.monotonic() < deadline:
+            received = self.node.inbox.get(timeout_s=max(deadline - time.monotonic(), 0.0))
+            if received is None:
+                continue
+            if received.name == topics.CAMERA_IMAGE.name:
+                image = self.node.decode(topics.CAMERA_IMAGE, received)
+            elif received.name == topics.STATE.name:
+                state = self.node.decode(topics.STATE, received)
+                self.states.append(state)
+        return (image, state) if image is not None and state is not None else (None, None)
+
+    def answer(self, frame_seq: int, vx: float = 0.0, yaw_rate: float = 0.0) -> None:
+        self.cmd_pub.put(VelocityCommand(self.cmd_seq, frame_seq, 0, vx, 0.0, 0.0, yaw_rate))
+        self.cmd_seq += 1
+
+
+@pytest.fixture
+def navigator(request: pytest.FixtureRequest) -> Iterator[Navigator]:
+    settings: SimSettings = getattr(request, "param", LOCKSTEP)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    listen = CommonSettings(zenoh=ZenohSettings(listen=(endpoint,)))
+    connect = CommonSettings(zenoh=ZenohSettings(connect=(endpoint,)))
+    with (Node("camera_sim", listen) as sim_node, Node("navigator", connect) as nav_node,
+          Node("detector", connect)):
+        nav_node.subscribe(topics.CAMERA_IMAGE)
+        nav_node.subscribe(topics.STATE)
+        thread = threading.Thread(target=shell.run, args=(sim_node, settings), daemon=True)
+        thread.start()
+        try:
+            yield Navigator(nav_node, sim_node, thread, nav_node.publisher(topics.CMD_VEL))
+        finally:
+            sim_node.stop()
+            thread.join(10.0)
+    assert not thread.is_alive(), "camera_sim did not stop"
+
+
+def test_lockstep_advances_only_as_frames_are_answered(navigator: Navigator, caplog) -> None:
+    caplog.set_level(logging.INFO, logger="services.camera_sim.shell")
+    commands: dict[int, VelocitySetpoint] = {}  # frame seq -> the command that answered it
+    land_after: int | None = None
+
+    image, state = navigator.next_frame()
+    assert image is not None and image.seq == 0 and image.stamp_ns == 0 and state.stamp_ns == 0
+    assert (image.width, image.height, image.hfov_deg, image.pitch_deg) == (160, 120, 70.0, 70.0)
+    assert state.phase == Phase.TAKEOFF
+
+    # Unanswered, nothing more comes; the answer to frame 0 releases frame 1.
+    assert navigator.next_frame(SILENCE_S) == (None, None), "frame 1 must wait for the answer to frame 0"
+    navigator.answer(0)
+    commands[0] = VelocitySetpoint()
+    t0 = time.monotonic()
+    image, state = navigator.next_frame()
+    assert image.seq == 1 and image.stamp_ns == 33_333_333 and time.monotonic() - t0 < SILENCE_S
+    # An answer for another frame (such as a navigator's repeat for an old one) does not count.
+    navigator.answer(0)
+    assert navigator.next_frame(SILENCE_S) == (None, None), "a stale cmd_vel must not release frame 2"
+    navigator.answer(1)
+    commands[1] = VelocitySetpoint()
+
+    # Fly: answer every frame; forward once following, one frame left unanswered, then a land request.
+    late_seq = None
+    while True:
+        image, state = navigator.next_frame()
+        assert image is not None, f"no frame after {navigator.states[-1]}"
+        seq = image.seq
+        if state.phase in (Phase.LANDED, Phase.CRASHED):
+            break
+        assert seq < 400, f"still {state.phase} after {seq} frames"
+        if state.phase == Phase.FOLLOW and late_seq is None:
+            late_seq = seq + 20
+        if seq == late_seq:
+            t_late = time.monotonic()
+            continue  # no answer: the simulator waits lockstep_timeout_s, then goes on with the last command
+        if late_seq is not None and seq == late_seq + 1:
+            assert time.monotonic() - t_late >= LOCKSTEP.lockstep_timeout_s * 0.9, "the timeout was waited out"
+        if late_seq is not None and seq == late_seq + 40:
+            assert state.position[0] > 0.3, f"flew forward while following: {state.position}"
+            navigator.node.publisher(topics.REQUEST).put(FlightRequest(0, state.stamp_ns, Request.LAND, "test"))
+            land_after = seq
+            time.sleep(0.1)  # the request is handled before the answer: both act from this frame on
+        vx = 0.4 if state.phase == Phase.FOLLOW else 0.0
+        navigator.answer(seq, vx=vx)
+        commands[seq] = VelocitySetpoint(vx_mps=vx)
+    # (No assertion on speed: other processes share the 2 cores; docs/camera_sim.md gives measured figures.)
+    assert state.phase == Phase.LANDED, f"ended {state.phase}"
+    assert any("late frame" in r.getMessage() for r in caplog.records), "the late frame was logged"
+
+    # After the flight: no more frames, the final state a few times a second.
+    t0 = time.monotonic()
+    after: list[VehicleState] = []
+    while time.monotonic() - t0 < 0.55:
+        received = navigator.node.inbox.get(timeout_s=0.05)
+        if received is not None:
+            assert received.name == topics.STATE.name, "no camera frames once the flight is over"
+            after.append(navigator.node.decode(topics.STATE, received))
+    assert len(after) >= 4 and all(s.phase == Phase.LANDED for s in after)
+    assert [s.seq for s in after] == list(range(after[0].seq, after[0].seq + len(after))), "state seq keeps counting"
+
+    # The same commands at the same frames, in the core alone, give the same flight bit for bit.
+    replay = Simulation(load_track(LOCKSTEP.world), LOCKSTEP)
+    frame = replay.advance_to_next_frame()
+    by_seq = {s.seq: s for s in navigator.states if s.seq <= image.seq}
+    for seq in range(image.seq):
+        if seq == land_after:
+            replay.request_land("test")
+        frame = replay.advance_to_next_frame(commands.get(seq))  # a late frame keeps the last command
+        wire = by_seq[frame.seq]
+        assert (wire.position, wire.velocity, wire.rpy, wire.phase.value) == (
+            frame.state.position, frame.state.velocity, frame.state.rpy, frame.state.phase.value), f"frame {seq + 1}"
+    replay.close()
+
+
+REALTIME = dataclasses.replace(LOCKSTEP, clock="realtime", altitude_m=0.5, failsafe_s=0.3)
+
+
+@pytest.mark.parametrize("navigator", [REALTIME], indirect=True)
+def test_realtime_is_paced_by_the_wall_clock_and_hovers_without_commands(navigator: Navigator) -> None:
+    image, state = navigator.next_frame()
+    arrivals, stamps = [time.monotonic()], [image.stamp_ns]
+    phases = [state.phase]
+    while len(arrivals) < 31:
+        image, state = navigator.next_frame()
+        arrivals.append(time.monotonic())
+        stamps.append(image.stamp_ns)
+        phases.append(state.phase)
+    # Never ahead of the wall clock (it may fall behind when other processes load the CPU: then it slips).
+    ahead_s = np.array(stamps[1:]) / 1e9 - stamps[0] / 1e9 - (np.array(arrivals[1:]) - arrivals[0])
+    assert ahead_s.max() < 0.02, f"frames published {ahead_s.max() * 1e3:.0f} ms ahead of their sim time"
+    assert (stamps[-1] - stamps[0]) / 1e9 == pytest.approx(1.0, abs=0.01) and image.seq == 30, "every frame sent"
+
+    # No cmd_vel at all: once following, the failsafe hovers; commands bring it back to FOLLOW.
+    while state.phase in (Phase.TAKEOFF, Phase.FOLLOW):
+        image, state = navigator.next_frame()
+        assert image.stamp_ns < 6e9, f"still {state.phase} at {image.stamp_ns / 1e9:.1f} s"
+    assert state.phase == Phase.HOVER
+    for _ in range(10):
+        image, state = navigator.next_frame()
+        navigator.answer(image.seq, vx=0.2)
+    assert state.phase == Phase.FOLLOW, "commands are back: following again"
+    assert yellow_mask(image.to_array()).mean() > 0.03, "over the start of env1 the camera sees the line"
+
+
+def test_a_bad_world_is_a_one_line_error(capsys) -> None:
+    assert shell.main(["--world", "no-such-world"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no-such-world" in err[0], err
+    assert shell.main(["--world", "/nonexistent/track.json"]) == 2
