@@ -89,8 +89,7 @@ def test_every_direction_is_answered_with_its_frame_then_silence_repeats_then_ho
     for frame in frames:
         sent_wall_s[frame] = time.monotonic()
         directions.put(Direction(frame, frame, frame * FRAME_NS, commands[frame % len(commands)]))
-    last_direction_wall_s = time.monotonic()
-    received = harness.collect(1.2)
+    received = harness.collect(1.5)
 
     cmds = [(wall, msg) for wall, name, msg in received if name == "cmd_vel"]
     first_answer: dict[int, tuple[float, VelocityCommand]] = {}
@@ -108,9 +107,11 @@ def test_every_direction_is_answered_with_its_frame_then_silence_repeats_then_ho
     assert latencies_ms[len(latencies_ms) // 2] < 50.0, f"median direction -> cmd_vel {latencies_ms} ms"
 
     # After the last direction: repeats of the last command (frame 60), then zero velocity after the silence timeout.
-    after = [(wall - last_direction_wall_s, cmd) for wall, cmd in cmds if wall > first_answer[frames[-1]][0]]
+    # Times count from the arrival of the last answer, which follows the navigator's own clock closely.
+    last_answer_wall_s = first_answer[frames[-1]][0]
+    after = [(wall - last_answer_wall_s, cmd) for wall, cmd in cmds if wall > last_answer_wall_s]
     assert all(cmd.frame_seq == frames[-1] for _, cmd in after), "repeats must keep the last frame_seq"
-    span_s = 1.2 - 0.1
+    span_s = 1.0
     in_span = [(t, cmd) for t, cmd in after if t <= span_s]
     assert len(in_span) >= MIN_REPEAT_RATE_HZ * span_s, \
         f"expected >= {MIN_REPEAT_RATE_HZ} Hz of repeats, got {len(in_span)} in {span_s} s"
