@@ -17,9 +17,8 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from common.messages import VehicleState
+from services.monitor.rates import NS_PER_S
 from services.monitor.stats import FrameRecord
-
-NS_PER_S = 1_000_000_000
 
 STATE_COLUMNS = ("wall_s", "sim_s", "x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw", "yaw_rate", "phase",
                  "progress_m", "xte_m")

@@ -36,10 +36,10 @@ from common.messages import (CameraImage, Direction, FlightRequest, LineDetectio
                              VehicleState, VelocityCommand)
 from common.node import Node, Publisher, Received, service_main
 from common.track import RouteFollower, Track, load_track
-from services.monitor.rates import TopicRates
+from services.monitor.rates import NS_PER_S, TopicRates
 from services.monitor.record import RunFolder, auto_run_dir
 from services.monitor.settings import MonitorSettings
-from services.monitor.stats import NS_PER_S, FlightStats, FrameLog, FrameRecord, RunEnd, progress_pct
+from services.monitor.stats import FlightStats, FrameLog, FrameRecord, RunEnd, progress_pct
 
 log = logging.getLogger(__name__)
 

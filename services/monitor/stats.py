@@ -15,8 +15,7 @@ from typing import Any
 import numpy as np
 
 from common.messages import Direction, LineDetection, Phase, VelocityCommand
-
-NS_PER_S = 1_000_000_000
+from services.monitor.rates import NS_PER_S
 AIRBORNE_PHASES = frozenset({Phase.TAKEOFF, Phase.FOLLOW, Phase.HOVER, Phase.LANDING})
 TERMINAL_PHASES = frozenset({Phase.LANDED, Phase.CRASHED})
 
