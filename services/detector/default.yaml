@@ -28,7 +28,7 @@ border_margin_px: 2         # mask pixels this close to a border count as touchi
 strand_gap_px: 10           # along the bottom border, runs of mask pixels closer than this are one strand
 
 # --- Kalman filter on the centroid (state cx, cy, vx, vy; dt from the frame stamps) ---
-kalman_process_var: 1.0e6   # Q: variance of the centroid's acceleration (px^2/s^4), i.e. sigma 1000 px/s^2
+kalman_process_var: 1000000.0  # Q: variance of the centroid's acceleration (px^2/s^4), i.e. sigma 1000 px/s^2
 kalman_measurement_var: 16.0  # R: variance of a raw centroid per axis (px^2), i.e. sigma 4 px
 max_predict_frames: 5       # frames without a detection that are predicted before the track is lost (SEARCH)
 max_frame_gap_s: 1.0        # a longer gap between frame stamps, or a stamp going back, restarts the track

@@ -1,0 +1,74 @@
+"""offline.py: ``mavline detect`` on the real photos, its JSON and table output, and its errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from services.detector import offline
+
+REPO = Path(__file__).resolve().parents[3]
+PHOTOS = REPO / "tests" / "data" / "real_lines"
+KEYS = {"file", "found", "raw", "filtered", "angle_deg", "segments", "proc_ms"}
+
+
+def test_json_on_a_directory_gives_one_object_per_image_in_name_order(capsys: pytest.CaptureFixture[str]) -> None:
+    assert offline.main([str(PHOTOS), "--json"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [Path(row["file"]).name for row in rows] == sorted(p.name for p in PHOTOS.glob("*.jpg"))
+    for row in rows:
+        assert set(row) == KEYS
+        assert row["found"] and row["segments"] > 0 and row["proc_ms"] > 0
+        # Each image stands alone, so the filter's estimate is its first one: the measurement itself.
+        assert row["filtered"] == pytest.approx(row["raw"])
+        assert len(row["raw"]) == 2 and -90 < row["angle_deg"] <= 90
+
+
+def test_table_output_and_options_between_paths(capsys: pytest.CaptureFixture[str]) -> None:
+    first, second = PHOTOS / "160.jpg", PHOTOS / "170.jpg"
+    assert offline.main([str(first), "--hough-threshold", "12", str(second)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split()[:2] == ["file", "found"] and len(lines) == 3
+    assert lines[1].startswith(str(first)) and " yes " in lines[1]
+
+
+def test_settings_change_the_result(capsys: pytest.CaptureFixture[str]) -> None:
+    # The paper's literal thresholds find nothing in these photos.
+    assert offline.main([str(PHOTOS / "165.jpg"), "--json", "--hsv-lower", "18,94,140", "--hough-threshold", "50",
+                         "--hough-min-line-length-px", "0"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert not row["found"] and row["raw"] is None and row["filtered"] is None and row["segments"] == 0
+
+
+def test_missing_and_unreadable_files_are_one_line_errors_and_exit_2(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    not_an_image = tmp_path / "notes.png"
+    not_an_image.write_text("not a picture")
+    empty_dir = tmp_path / "empty"
+    empty_dir.mkdir()
+    code = offline.main(["--json", str(tmp_path / "missing.jpg"), str(not_an_image), str(empty_dir),
+                         str(PHOTOS / "160.jpg")])
+    captured = capsys.readouterr()
+    assert code == 2
+    errors = captured.err.splitlines()
+    assert len(errors) == 3 and all(line.startswith("mavline detect: error: ") for line in errors), errors
+    assert "missing.jpg: no such file" in captured.err and "notes.png: not a readable image" in captured.err
+    assert "no images" in captured.err
+    assert json.loads(captured.out)["found"]  # the good image is still processed
+
+
+def test_bad_setting_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
+    assert offline.main([str(PHOTOS), "--morph-kernel-px", "4"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and "morph_kernel_px" in captured.err and len(captured.err.splitlines()) == 1
+
+
+def test_as_a_command_a_bad_path_gives_exit_2_and_no_traceback(tmp_path: Path) -> None:
+    done = subprocess.run([sys.executable, "-m", "services.detector.offline", str(tmp_path / "nope.jpg")],
+                          cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert "Traceback" not in done.stderr and done.stderr.strip().endswith("nope.jpg: no such file or directory")
