@@ -158,7 +158,7 @@ class Controller:
                 # Line to the right (offset > 0) or leaning right (angle > 0): turn right, i.e. negative yaw rate.
                 yaw_rate = -(settings.prop_offset_gain_rps * offset + settings.prop_angle_gain * angle_rad)
                 yaw_rate = max(-max_yaw, min(max_yaw, yaw_rate))
-                vx = settings.prop_max_speed_mps * (1.0 - settings.prop_slowdown * abs(yaw_rate) / max_yaw)
+                vx = settings.speed_mps * (1.0 - settings.prop_slowdown * abs(yaw_rate) / max_yaw)
                 vy = -settings.prop_lateral_gain_mps * offset  # slide toward the line (y is left)
                 return self._emit(vx, vy, yaw_rate, Mode.FOLLOW)
         # The paper's policy, and the proportional policy's fallback when no usable line estimate came with it.

@@ -1,13 +1,12 @@
 # Navigator defaults (fields of services/navigator/settings.py). Overridden by --config FILE, then by
 # MAVLINE_NAVIGATOR_<FIELD> environment variables, then by --field-name on the command line.
 policy: paper              # paper (Soh & Ho) or proportional
-speed_mps: 0.2             # the paper flew 0.05 m/s; 0.2 keeps env1 (22 m) under two minutes of sim time
+speed_mps: 0.2             # forward speed of both policies; the paper flew 0.05 m/s (env1's 22 m would take 7 min)
 yaw_rate_rps: 0.4          # LEFT / RIGHT: turn on the spot at this rate
 search_yaw_rate_rps: 0.2   # SEARCH / END: slow yaw toward where the line was last seen
 end_search_s: 5.0          # sim seconds of searching at the end of the line before asking to land
 search_timeout_s: 10.0     # sim seconds with the line lost before asking to land
 side_deadband: 0.05        # centroid offset (fraction of half-width) that still counts as centred
-prop_max_speed_mps: 0.4
 prop_max_yaw_rate_rps: 0.8
 prop_offset_gain_rps: 0.6
 prop_angle_gain: 1.0

@@ -24,7 +24,7 @@ class Policy(enum.StrEnum):
 class NavigatorSettings:
     policy: str = field(default=Policy.PAPER.value, metadata={"help": "control policy: paper or proportional"})
     speed_mps: float = field(default=0.2, metadata={
-        "help": "forward speed on FORWARD, m/s (the paper flew 0.05; 0.2 keeps a 22 m route under two minutes)"})
+        "help": "forward speed, m/s: on FORWARD (paper), on a centred straight line (proportional); the paper flew 0.05"})
     yaw_rate_rps: float = field(default=0.4, metadata={"help": "yaw rate on LEFT/RIGHT, rad/s"})
     search_yaw_rate_rps: float = field(default=0.2, metadata={
         "help": "slow yaw while searching, rad/s, toward the side the line was last seen"})
@@ -34,8 +34,6 @@ class NavigatorSettings:
         "help": "sim seconds with the line lost before asking to land"})
     side_deadband: float = field(default=0.05, metadata={
         "help": "centroid offset (fraction of the half-width) below which the line counts as centred, not on a side"})
-    prop_max_speed_mps: float = field(default=0.4, metadata={
-        "help": "proportional: forward speed with the line centred and straight, m/s"})
     prop_max_yaw_rate_rps: float = field(default=0.8, metadata={"help": "proportional: yaw rate limit, rad/s"})
     prop_offset_gain_rps: float = field(default=0.6, metadata={
         "help": "proportional: yaw rate per unit of centroid offset (offset 1 = at the image edge), rad/s"})
@@ -62,8 +60,7 @@ class NavigatorSettings:
             raise ValueError(f"policy {self.policy!r}: choose one of {', '.join(Policy)}")
         max_speed = VelocityCommand.MAX_SPEED_MPS
         max_yaw = VelocityCommand.MAX_YAW_RATE_RPS
-        for name, upper in (("speed_mps", max_speed), ("prop_max_speed_mps", max_speed),
-                            ("yaw_rate_rps", max_yaw), ("search_yaw_rate_rps", max_yaw),
+        for name, upper in (("speed_mps", max_speed), ("yaw_rate_rps", max_yaw), ("search_yaw_rate_rps", max_yaw),
                             ("prop_max_yaw_rate_rps", max_yaw)):
             value = getattr(self, name)
             if not 0.0 < value <= upper:

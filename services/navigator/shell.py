@@ -12,7 +12,7 @@ the answer to frame 0.
 
 Config keys (services/navigator/settings.py, defaults in default.yaml; env MAVLINE_NAVIGATOR_<KEY>, CLI --key):
 policy, speed_mps, yaw_rate_rps, search_yaw_rate_rps, end_search_s, search_timeout_s, side_deadband,
-prop_max_speed_mps, prop_max_yaw_rate_rps, prop_offset_gain_rps, prop_angle_gain, prop_lateral_gain_mps,
+prop_max_yaw_rate_rps, prop_offset_gain_rps, prop_angle_gain, prop_lateral_gain_mps,
 prop_slowdown, line_max_age_s, repeat_rate_hz, silence_timeout_s; plus the connection flags of common/config.py.
 See docs/navigator.md.
 """

@@ -173,16 +173,16 @@ def test_proportional_policy_steers_toward_the_line() -> None:
     settings = NavigatorSettings(policy="proportional")
     flight = Flight(settings)
     centred = flight.step(Command.FORWARD, flight.line(WIDTH_PX / 2))
-    assert centred == Output(settings.prop_max_speed_mps, 0.0, 0.0, Mode.FOLLOW)
+    assert centred == Output(settings.speed_mps, 0.0, 0.0, Mode.FOLLOW)
     right = flight.step(Command.RIGHT, flight.line(WIDTH_PX * 0.75))  # offset +0.5
     assert right.yaw_rate_rps == pytest.approx(-0.5 * settings.prop_offset_gain_rps)
     assert right.vy_mps == pytest.approx(-0.5 * settings.prop_lateral_gain_mps)
-    assert 0.0 < right.vx_mps < settings.prop_max_speed_mps
+    assert 0.0 < right.vx_mps < settings.speed_mps
     leaning_left = flight.step(Command.FORWARD, flight.line(WIDTH_PX / 2, angle_deg=-20.0))
     assert leaning_left.yaw_rate_rps == pytest.approx(math.radians(20.0) * settings.prop_angle_gain)
     hard = flight.step(Command.LEFT, flight.line(0.0, angle_deg=-80.0))
     assert hard.yaw_rate_rps == settings.prop_max_yaw_rate_rps
-    assert hard.vx_mps == pytest.approx(settings.prop_max_speed_mps * (1 - settings.prop_slowdown))
+    assert hard.vx_mps == pytest.approx(settings.speed_mps * (1 - settings.prop_slowdown))
     # Without a line estimate it falls back to the paper's table.
     assert flight.step(Command.LEFT).yaw_rate_rps == settings.yaw_rate_rps
 
