@@ -1,0 +1,67 @@
+"""compose.yaml flown without Docker: each service's exact command and environment as local processes.
+
+The whole stack runs in a network namespace of its own that stands for the compose network (``zenoh`` resolves to
+its loopback; see stack.py), in compose's start order, with compose's healthchecks deciding when camera_sim may
+start, and ends like ``docker compose up --exit-code-from monitor``. The compose variables are those of a short test
+flight (a 4 m line, lockstep clock), set the way a user sets them, so the variables are tested too.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from stack import NetNamespace, compose_stack, flight_timing
+
+from deploytools import REPO, clean_env
+
+pytestmark = pytest.mark.integration
+
+FLIGHT_TIMEOUT_S = 180.0  # wall seconds for the monitor to end the run; the short flight takes well under a minute
+
+
+def start_observer(netns: NetNamespace, tmp_path: Path, connect: str) -> subprocess.Popen[bytes]:
+    """tests/deploy/observer.py as one more peer on the stack's network, timing frames and commands."""
+    argv = [sys.executable, str(REPO / "tests" / "deploy" / "observer.py"), "--connect", connect,
+            "--zenoh-config", str(REPO / "config" / "zenoh" / "peer.json5"), "--out", str(tmp_path / "observation.json")]
+    return subprocess.Popen(netns.argv(argv), cwd=REPO, env=clean_env(), stdout=(tmp_path / "observer.log").open("wb"),
+                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+
+def the_run_folder(runs: Path) -> Path:
+    folders = [path for path in runs.iterdir() if path.is_dir()]
+    assert len(folders) == 1, f"expected one run folder in {runs}, found {folders}"
+    return folders[0]
+
+
+def test_compose_services_fly_the_route_as_local_processes(network_namespaces: None, tmp_path: Path,
+                                                           flight_variables: dict[str, str],
+                                                           record_property) -> None:
+    with NetNamespace(f"mlcompose{os.getpid() % 100000}") as compose_network:
+        # A stand-in for the compose network's interface, so peers have an address to give each other by gossip.
+        compose_network.add_local_network("mlnet0", "10.199.1.1/24")
+        with compose_stack(tmp_path=tmp_path, netns=compose_network, variables=flight_variables) as stack:
+            observer = start_observer(compose_network, tmp_path, "tcp/127.0.0.1:7447")
+            stack.up()
+            stack.wait_healthy("camera_sim")  # its own healthcheck, which nothing in compose waits for
+            monitor_code = stack.wait_exit("monitor", FLIGHT_TIMEOUT_S)
+            observer.wait(30)
+            exit_codes = stack.down()
+    assert monitor_code == 0, stack.logs()
+    assert {name: code for name, code in exit_codes.items() if name != "monitor"} == {
+        "zenoh": 0, "camera_sim": 0, "detector": 0, "navigator": 0}, stack.logs()
+
+    run_folder = the_run_folder(Path(flight_variables["MAVLINE_RUNS_DIR"]))
+    metrics = json.loads((run_folder / "metrics.json").read_text())
+    assert metrics["completed"] is True and metrics["crashed"] is False, metrics
+    assert metrics["speed_mps"] == float(flight_variables["MAVLINE_SPEED_MPS"])
+
+    timing = flight_timing(tmp_path / "observation.json")
+    record_property("detector_local", timing.summary())
+    print(f"\ndetector local ({flight_variables['MAVLINE_CLOCK']}): {timing.summary()}")
+    assert timing.answered >= 0.9 * timing.frames, timing.summary()
