@@ -187,7 +187,7 @@ def edges(mask: np.ndarray, params: DetectionParams) -> np.ndarray:
 
 
 def hough(edge_map: np.ndarray, params: DetectionParams) -> np.ndarray:
-    """Probabilistic Hough segments of an edge map as an (N, 4) float32 array (N may be 0)."""
+    """Probabilistic Hough segments of an edge map as a read-only (N, 4) float32 array (N may be 0)."""
     lines = cv2.HoughLinesP(
         edge_map,
         params.hough_rho_px,
@@ -197,9 +197,9 @@ def hough(edge_map: np.ndarray, params: DetectionParams) -> np.ndarray:
         maxLineGap=params.hough_max_line_gap_px,
     )
     # Depending on the OpenCV version "no line" is None or an empty (0, 4) array; found lines are (N, 1, 4).
-    if lines is None:
-        return np.zeros((0, 4), np.float32)
-    return lines.reshape(-1, 4).astype(np.float32)
+    segments = np.zeros((0, 4), np.float32) if lines is None else lines.reshape(-1, 4).astype(np.float32)
+    segments.setflags(write=False)  # it ends up in a frozen Detection
+    return segments
 
 
 def centroid_and_angle(segments: np.ndarray) -> tuple[tuple[float, float], float] | None:
@@ -236,7 +236,6 @@ def _count_strands(bottom_profile: np.ndarray, gap_px: int) -> int:
 def summarise(mask: np.ndarray, segments: np.ndarray, params: DetectionParams) -> Detection:
     """The Detection for a cleaned mask and its Hough segments."""
     height, width = mask.shape[:2]
-    segments.setflags(write=False)
     estimate = centroid_and_angle(segments) if len(segments) else None
     pixels = cv2.countNonZero(mask)
     margin = params.border_margin_px

@@ -66,7 +66,7 @@ class LineDetector:
     """Owns the detection parameters, the centroid tracker and the direction state of one camera stream."""
 
     def __init__(self, settings: DetectorSettings) -> None:
-        settings.validate()
+        """Raises ValueError for invalid settings (each parameter set checks itself as it is built)."""
         self.settings = settings
         self._detection_params = settings.detection_params()
         self._direction_params = settings.direction_params()

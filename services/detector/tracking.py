@@ -75,10 +75,9 @@ class CentroidTracker:
 
     def update(self, measurement: tuple[float, float] | None, stamp_ns: int) -> TrackEstimate:
         """Advance to ``stamp_ns`` (the frame's capture time) and fold in the measured (cx, cy), if any."""
-        if self._filter is not None:
-            dt_s = (stamp_ns - self._last_stamp_ns) / NS_PER_S
-            if dt_s < 0 or dt_s > self.params.max_frame_gap_s:
-                self.reset()
+        dt_s = (stamp_ns - self._last_stamp_ns) / NS_PER_S
+        if self._filter is not None and not 0 <= dt_s <= self.params.max_frame_gap_s:
+            self.reset()
         if self._filter is None:
             if measurement is None:
                 return LOST
