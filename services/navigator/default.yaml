@@ -13,5 +13,6 @@ prop_angle_gain: 1.0
 prop_lateral_gain_mps: 0.15
 prop_slowdown: 0.7
 line_max_age_s: 0.2
+line_wait_s: 0.02          # proportional: a Direction waits this long (wall) for its frame's LineDetection
 repeat_rate_hz: 20.0       # wall-clock repetition while directions stop (camera_sim hovers after 0.5 s without)
 silence_timeout_s: 0.3     # after this much wall time without a direction, repeat zero velocity instead

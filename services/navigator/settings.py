@@ -45,6 +45,8 @@ class NavigatorSettings:
         "help": "proportional: fraction of the forward speed given up at the yaw rate limit (0..1)"})
     line_max_age_s: float = field(default=0.2, metadata={
         "help": "use a line estimate only if its stamp is within this many sim seconds of the direction's"})
+    line_wait_s: float = field(default=0.02, metadata={
+        "help": "proportional: wall seconds a Direction waits for its frame's LineDetection before it is answered"})
     repeat_rate_hz: float = field(default=20.0, metadata={
         "help": "wall-clock rate of repeated commands while no direction arrives (>= 10)"})
     silence_timeout_s: float = field(default=0.3, metadata={
@@ -73,6 +75,8 @@ class NavigatorSettings:
                 raise ValueError(f"{name} {getattr(self, name)}: must be >= 0")
         if self.prop_lateral_gain_mps > max_speed:
             raise ValueError(f"prop_lateral_gain_mps {self.prop_lateral_gain_mps}: must be <= {max_speed}")
+        if not 0.0 <= self.line_wait_s <= 0.1:
+            raise ValueError(f"line_wait_s {self.line_wait_s}: must be in [0, 0.1]")
         if not 0.0 <= self.prop_slowdown <= 1.0:
             raise ValueError(f"prop_slowdown {self.prop_slowdown}: must be in [0, 1]")
         if not 0.0 <= self.side_deadband < 1.0:

@@ -3,7 +3,9 @@
 Subscribes: ``direction`` (Direction, FIFO), ``line`` (LineDetection, FIFO, the latest one kept for the
 proportional policy and for remembering the side the line was last seen on).
 Publishes: ``cmd_vel`` (VelocityCommand) once per Direction, as soon as it is decoded, with the Direction's
-``frame_seq`` and ``stamp_ns``; ``request`` (FlightRequest LAND) once, when the control law asks to land.
+``frame_seq`` and ``stamp_ns`` (with the proportional policy, as soon as both the Direction and the LineDetection of
+its frame are in, or ``line_wait_s`` after the Direction); ``request`` (FlightRequest LAND) once, when the control law
+asks to land.
 
 While no Direction arrives (wall clock), the last command is repeated every 1 / ``repeat_rate_hz`` seconds with its
 own frame_seq, so camera_sim's realtime failsafe never fires; after ``silence_timeout_s`` the repetition is zero
@@ -13,7 +15,7 @@ the answer to frame 0.
 Config keys (services/navigator/settings.py, defaults in default.yaml; env MAVLINE_NAVIGATOR_<KEY>, CLI --key):
 policy, speed_mps, yaw_rate_rps, search_yaw_rate_rps, end_search_s, search_timeout_s, side_deadband,
 prop_max_yaw_rate_rps, prop_offset_gain_rps, prop_angle_gain, prop_lateral_gain_mps,
-prop_slowdown, line_max_age_s, repeat_rate_hz, silence_timeout_s; plus the connection flags of common/config.py.
+prop_slowdown, line_max_age_s, line_wait_s, repeat_rate_hz, silence_timeout_s; plus the connection flags of common/config.py.
 See docs/navigator.md.
 """
 
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -28,69 +31,105 @@ from pathlib import Path
 from common import topics
 from common.messages import Direction, FlightRequest, LineDetection, Request, VelocityCommand
 from common.node import Node, service_main
-from services.navigator.control import Controller, Mode, Output
-from services.navigator.settings import NavigatorSettings
+from services.navigator.control import Controller, Mode
+from services.navigator.settings import NavigatorSettings, Policy
 
 log = logging.getLogger(__name__)
 
 DEFAULTS = Path(__file__).resolve().parent / "default.yaml"
 
 
+class NavigatorLoop:
+    """Answers Directions with VelocityCommands, repeats them while directions stop, and forwards land requests."""
+
+    def __init__(self, node: Node, settings: NavigatorSettings) -> None:
+        self.settings = settings
+        self.controller = Controller(settings)
+        self.cmd_pub = node.publisher(topics.CMD_VEL)
+        self.request_pub = node.publisher(topics.REQUEST)
+        self.repeat_period_s = 1.0 / settings.repeat_rate_hz
+        # The proportional policy steers by the line estimate of the same frame. Line and direction travel on two
+        # topics whose relative order is not guaranteed, so a Direction that arrives before its LineDetection waits
+        # for it (at most line_wait_s); answering with the previous frame's estimate instead would make a lockstep
+        # run depend on thread timing.
+        self.pair_with_line = settings.policy_kind is Policy.PROPORTIONAL
+        self.latest_line: LineDetection | None = None
+        self.waiting: Direction | None = None
+        self.waiting_deadline_s = math.inf
+        self.last_cmd: VelocityCommand | None = None
+        self.last_direction_wall_s = 0.0
+        self.next_repeat_wall_s = math.inf  # no repetition before the first Direction
+        self.last_mode: Mode | None = None
+        self._cmd_seq = 0
+        self._request_seq = 0
+
+    @property
+    def next_wake_s(self) -> float:
+        return min(self.next_repeat_wall_s, self.waiting_deadline_s)
+
+    def on_direction(self, direction: Direction, now_s: float) -> None:
+        if self.waiting is not None:
+            self._answer(self.waiting)  # its line never came; the newer direction must not wait behind it
+        line = self.latest_line
+        if self.pair_with_line and line is not None and line.frame_seq < direction.frame_seq:
+            self.waiting, self.waiting_deadline_s = direction, now_s + self.settings.line_wait_s
+            return
+        self._answer(direction)
+
+    def on_line(self, line: LineDetection) -> None:
+        self.latest_line = line
+        if self.waiting is not None and line.frame_seq >= self.waiting.frame_seq:
+            self._answer(self.waiting)
+
+    def on_timer(self, now_s: float) -> None:
+        if self.waiting is not None and now_s >= self.waiting_deadline_s:
+            self._answer(self.waiting)
+        if self.last_cmd is not None and now_s >= self.next_repeat_wall_s:
+            if now_s - self.last_direction_wall_s > self.settings.silence_timeout_s:
+                # The detector has gone quiet: hover rather than keep flying blind on an old command.
+                self.last_cmd = VelocityCommand(self._cmd_seq, self.last_cmd.frame_seq, self.last_cmd.stamp_ns,
+                                                0.0, 0.0, 0.0, 0.0)
+            else:
+                self.last_cmd = dataclasses.replace(self.last_cmd, seq=self._cmd_seq)
+            self.cmd_pub.put(self.last_cmd)
+            self._cmd_seq += 1
+            self.next_repeat_wall_s = now_s + self.repeat_period_s
+
+    def _answer(self, direction: Direction) -> None:
+        self.waiting, self.waiting_deadline_s = None, math.inf
+        output = self.controller.update(direction, self.latest_line)
+        self.last_cmd = VelocityCommand(self._cmd_seq, direction.frame_seq, direction.stamp_ns, output.vx_mps,
+                                        output.vy_mps, 0.0, output.yaw_rate_rps)
+        self.cmd_pub.put(self.last_cmd)  # first thing after the control law: this is the loop's hot path
+        self._cmd_seq += 1
+        self.last_direction_wall_s = time.monotonic()
+        self.next_repeat_wall_s = self.last_direction_wall_s + self.repeat_period_s
+        if output.mode != self.last_mode:
+            log.info("mode %s (frame %d, %s)", output.mode, direction.frame_seq, direction.command)
+            self.last_mode = output.mode
+        if output.land_reason is not None:
+            self.request_pub.put(FlightRequest(self._request_seq, direction.stamp_ns, Request.LAND,
+                                               output.land_reason))
+            self._request_seq += 1
+            log.info("asked to land: %s", output.land_reason)
+
+
 def run(node: Node, settings: NavigatorSettings) -> int:
-    controller = Controller(settings)
     directions = node.subscribe(topics.DIRECTION)
     lines = node.subscribe(topics.LINE)
-    cmd_pub = node.publisher(topics.CMD_VEL)
-    request_pub = node.publisher(topics.REQUEST)
-    repeat_period_s = 1.0 / settings.repeat_rate_hz
-
-    cmd_seq = 0
-    request_seq = 0
-    latest_line: LineDetection | None = None
-    last_cmd: VelocityCommand | None = None
-    last_direction_wall_s = 0.0
-    next_repeat_wall_s = float("inf")  # no repetition before the first Direction
-    last_mode: Mode | None = None
-
+    loop = NavigatorLoop(node, settings)
     while node.running:
-        now_s = time.monotonic()
-        received = node.inbox.get(timeout_s=max(0.0, min(next_repeat_wall_s - now_s, 0.5)))
+        received = node.inbox.get(timeout_s=max(0.0, min(loop.next_wake_s - time.monotonic(), 0.5)))
         if received is not None and received.name == directions:
             direction = node.decode(topics.DIRECTION, received)
             if isinstance(direction, Direction):
-                output = controller.update(direction, latest_line)
-                last_cmd = _command(cmd_seq, direction.frame_seq, direction.stamp_ns, output)
-                cmd_pub.put(last_cmd)  # first thing after the control law: this is the loop's hot path
-                cmd_seq += 1
-                last_direction_wall_s = time.monotonic()
-                next_repeat_wall_s = last_direction_wall_s + repeat_period_s
-                if output.mode != last_mode:
-                    log.info("mode %s (frame %d, %s)", output.mode, direction.frame_seq, direction.command)
-                    last_mode = output.mode
-                if output.land_reason is not None:
-                    request_pub.put(FlightRequest(request_seq, direction.stamp_ns, Request.LAND, output.land_reason))
-                    request_seq += 1
-                    log.info("asked to land: %s", output.land_reason)
+                loop.on_direction(direction, time.monotonic())
         elif received is not None and received.name == lines:
             line = node.decode(topics.LINE, received)
             if isinstance(line, LineDetection):
-                latest_line = line
-
-        now_s = time.monotonic()
-        if last_cmd is not None and now_s >= next_repeat_wall_s:
-            if now_s - last_direction_wall_s > settings.silence_timeout_s:
-                # The detector has gone quiet: hover rather than keep flying blind on an old command.
-                last_cmd = VelocityCommand(cmd_seq, last_cmd.frame_seq, last_cmd.stamp_ns, 0.0, 0.0, 0.0, 0.0)
-            else:
-                last_cmd = dataclasses.replace(last_cmd, seq=cmd_seq)
-            cmd_pub.put(last_cmd)
-            cmd_seq += 1
-            next_repeat_wall_s = now_s + repeat_period_s
+                loop.on_line(line)
+        loop.on_timer(time.monotonic())
     return 0
-
-
-def _command(seq: int, frame_seq: int, stamp_ns: int, output: Output) -> VelocityCommand:
-    return VelocityCommand(seq, frame_seq, stamp_ns, output.vx_mps, output.vy_mps, 0.0, output.yaw_rate_rps)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

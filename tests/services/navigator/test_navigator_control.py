@@ -202,7 +202,7 @@ def test_default_yaml_matches_the_dataclass() -> None:
 @pytest.mark.parametrize("bad", [
     {"policy": "pid"}, {"speed_mps": 0.0}, {"speed_mps": 6.0}, {"yaw_rate_rps": -0.1},
     {"search_yaw_rate_rps": 4.0}, {"end_search_s": 0.0}, {"search_timeout_s": -1.0}, {"prop_slowdown": 1.5},
-    {"prop_angle_gain": -1.0}, {"side_deadband": 1.0}, {"repeat_rate_hz": 5.0}, {"silence_timeout_s": 0.0},
+    {"prop_angle_gain": -1.0}, {"side_deadband": 1.0}, {"repeat_rate_hz": 5.0}, {"silence_timeout_s": 0.0}, {"line_wait_s": 0.5},
 ])
 def test_settings_validation(bad: dict) -> None:
     with pytest.raises(ValueError):

@@ -12,7 +12,7 @@ import pytest
 
 from common import topics
 from common.config import CommonSettings, ZenohSettings
-from common.messages import Command, Direction, FlightRequest, Request, VelocityCommand
+from common.messages import Command, Direction, FlightRequest, LineDetection, Request, VelocityCommand
 from common.node import Node
 from services.navigator import shell
 from services.navigator.settings import NavigatorSettings
@@ -50,14 +50,15 @@ class Harness:
 
 
 @pytest.fixture
-def harness() -> Iterator[Harness]:
+def harness(request: pytest.FixtureRequest) -> Iterator[Harness]:
+    settings = getattr(request, "param", SETTINGS)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     nav_common = CommonSettings(zenoh=ZenohSettings(listen=(endpoint,)))
     peer_common = CommonSettings(zenoh=ZenohSettings(connect=(endpoint,)))
     with Node("navigator", nav_common) as navigator, Node("camera_sim", peer_common) as peer:
         peer.subscribe(topics.CMD_VEL)
         peer.subscribe(topics.REQUEST)
-        thread = threading.Thread(target=shell.run, args=(navigator, SETTINGS), daemon=True)
+        thread = threading.Thread(target=shell.run, args=(navigator, settings), daemon=True)
         thread.start()
         try:
             yield Harness(navigator, peer, thread)
@@ -136,3 +137,36 @@ def test_line_lost_for_the_timeout_requests_landing_once(harness: Harness) -> No
     assert "lost" in requests[0].reason
     answered = {msg.frame_seq for _, name, msg in received if name == "cmd_vel"}
     assert set(range(1, lost_frames + 1)) <= answered, "directions after the request are still answered (hover)"
+
+
+PROPORTIONAL = NavigatorSettings(policy="proportional", line_wait_s=0.05)
+
+
+def line_at(frame: int, cx_px: float) -> LineDetection:
+    return LineDetection(frame, frame, frame * FRAME_NS, True, (cx_px, 120.0), (cx_px, 120.0), 0.0, 4, 320, 240, 1.0)
+
+
+@pytest.mark.parametrize("harness", [PROPORTIONAL], indirect=True)
+def test_proportional_policy_answers_with_the_line_of_the_same_frame(harness: Harness) -> None:
+    directions = harness.peer.publisher(topics.DIRECTION)
+    lines = harness.peer.publisher(topics.LINE)
+    wait_until_connected(harness, directions)
+    lines.put(line_at(0, 160.0))
+    harness.collect(0.2)
+
+    directions.put(Direction(1, 1, FRAME_NS, Command.RIGHT))  # the direction first ...
+    time.sleep(0.01)
+    lines.put(line_at(1, 240.0))  # ... its line 10 ms later: offset +0.5
+    directions.put(Direction(2, 2, 2 * FRAME_NS, Command.RIGHT))  # no line for frame 2 ever comes
+    sent_2_s = time.monotonic()
+    answers = {}
+    for wall, name, msg in harness.collect(0.3):
+        if name == "cmd_vel" and msg.frame_seq not in answers:
+            answers[msg.frame_seq] = (wall, msg)
+    assert {1, 2} <= set(answers), f"answers for frames {sorted(answers)}"
+    expected_yaw = -0.5 * PROPORTIONAL.prop_offset_gain_rps
+    assert answers[1][1].yaw_rate == pytest.approx(expected_yaw), "frame 1 must be steered by frame 1's line"
+    assert answers[2][1].yaw_rate == pytest.approx(expected_yaw), "frame 2 falls back to the newest line"
+    waited_s = answers[2][0] - sent_2_s
+    assert PROPORTIONAL.line_wait_s * 0.8 <= waited_s < PROPORTIONAL.line_wait_s + 0.1, \
+        f"frame 2 answered after {waited_s * 1e3:.0f} ms, expected about line_wait_s"
