@@ -240,6 +240,13 @@ class MonitorLoop:
 
     # -- helpers --------------------------------------------------------------------------------------------------
     @property
+    def finish_due_ns(self) -> int | None:
+        """When to complete the run folder: END_SETTLE_NS after the flight ended; None before that, or once done."""
+        if self.finished or not self.run_end.ended or self.flight.end_wall_ns is None:
+            return None
+        return self.flight.end_wall_ns + END_SETTLE_NS
+
+    @property
     def phase(self) -> Phase | None:
         return self.last_state.phase if self.last_state is not None else None
 
@@ -257,9 +264,8 @@ def run(node: Node, settings: MonitorSettings) -> int:
     next_tick_ns = start_wall_ns + TICK_NS
     try:
         while node.running:
-            wake_ns = next_tick_ns
-            if loop.run_end.ended and not loop.finished:
-                wake_ns = min(wake_ns, loop.flight.end_wall_ns + END_SETTLE_NS)
+            finish_due_ns = loop.finish_due_ns
+            wake_ns = next_tick_ns if finish_due_ns is None else min(next_tick_ns, finish_due_ns)
             received = node.inbox.get(timeout_s=max(0.0, (wake_ns - time.monotonic_ns()) / NS_PER_S))
             now_ns = time.monotonic_ns()
             if received is not None:
@@ -269,7 +275,8 @@ def run(node: Node, settings: MonitorSettings) -> int:
                 next_tick_ns += TICK_NS
                 if next_tick_ns <= now_ns:  # fell behind (a long stall): skip the missed ticks
                     next_tick_ns = now_ns + TICK_NS
-            if loop.run_end.ended and not loop.finished and now_ns - loop.flight.end_wall_ns >= END_SETTLE_NS:
+            finish_due_ns = loop.finish_due_ns
+            if finish_due_ns is not None and now_ns >= finish_due_ns:
                 loop.finish(now_ns)
                 if settings.exit_on_end:
                     return 0 if loop.run_end.completed else 1

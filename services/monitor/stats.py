@@ -16,6 +16,7 @@ import numpy as np
 
 from common.messages import Direction, LineDetection, Phase, VelocityCommand
 from services.monitor.rates import NS_PER_S
+
 AIRBORNE_PHASES = frozenset({Phase.TAKEOFF, Phase.FOLLOW, Phase.HOVER, Phase.LANDING})
 TERMINAL_PHASES = frozenset({Phase.LANDED, Phase.CRASHED})
 
