@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 import pytest
 
+from common.track import Route
 from services.detector import detection
 from services.detector.direction import looks_like_end
 from services.detector.settings import DetectorSettings
@@ -54,13 +55,8 @@ IMAGES = _photos()
 
 
 def distance_to_polyline(point: tuple[float, float], polyline: list[list[int]]) -> float:
-    best = math.inf
-    p = np.asarray(point, float)
-    for a, b in zip(polyline, polyline[1:]):
-        a, b = np.asarray(a, float), np.asarray(b, float)
-        t = np.clip(np.dot(p - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
-        best = min(best, float(np.linalg.norm(p - (a + t * (b - a)))))
-    return best
+    """Pixels from ``point`` to the labelled polyline (the route geometry of common.track does the same in metres)."""
+    return Route(np.asarray(polyline, float), closed=False).project(point)[1]
 
 
 def labelled_angle_deg(polyline: list[list[int]]) -> float:
