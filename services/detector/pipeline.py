@@ -1,7 +1,7 @@
 """The detector's whole per-frame computation in one object: detection, tracking and the direction decision.
 
 ``LineDetector.process(image, frame_seq, stamp_ns)`` turns one (H, W, 3) uint8 BGR frame into a
-:class:`FrameResult` holding every field of a ``LineDetection`` message (except the message's own ``seq``) and the
+:class:`FrameResult`: every field of a ``LineDetection`` message (except the message's own ``seq``) and the
 ``Command``. The Zenoh shell, the offline ``mavline detect`` command, benchmarks and replays all use it, so they
 all compute exactly the same thing. It does no I/O; the only clock it reads is ``time.perf_counter`` to report
 its own processing time.
@@ -23,27 +23,41 @@ from services.detector.tracking import CentroidTracker, TrackEstimate
 
 @dataclass(frozen=True, eq=False)
 class FrameResult:
-    """The detector's output for one frame.
-
-    frame_seq/stamp_ns: those of the frame; found: line seen or still predicted; raw: this frame's centroid (cx, cy)
-    px or None; filtered: Kalman centroid (cx, cy) px or None when lost; angle_deg: this frame's line direction from
-    the vertical (+ = top leans right) or None; segments: Hough segment count; width/height: image size px;
-    proc_ms: time spent in ``process``; command: the decision; detection/estimate: the full intermediate results.
-    """
+    """The detector's output for one frame: the frame's ``frame_seq`` and ``stamp_ns``, the time spent in
+    ``process`` (``proc_ms``), the decision, and the full detection and track estimate. The properties are the
+    fields of the LINE message, named as there."""
 
     frame_seq: int
     stamp_ns: int
-    found: bool
-    raw: tuple[float, float] | None
-    filtered: tuple[float, float] | None
-    angle_deg: float | None
-    segments: int
-    width: int
-    height: int
     proc_ms: float
     command: Command
     detection: line_detection.Detection
     estimate: TrackEstimate
+
+    @property
+    def found(self) -> bool:
+        """The line was seen in this frame or is still being predicted."""
+        return self.estimate.found
+
+    @property
+    def raw(self) -> tuple[float, float] | None:
+        """This frame's centroid (cx, cy) px, or None."""
+        return self.detection.centroid
+
+    @property
+    def filtered(self) -> tuple[float, float] | None:
+        """The Kalman centroid (cx, cy) px, or None when the track is lost."""
+        return self.estimate.centroid
+
+    @property
+    def angle_deg(self) -> float | None:
+        """This frame's line direction from the vertical (+ = top leans right), or None."""
+        return self.detection.angle_deg
+
+    @property
+    def segments(self) -> int:
+        """Number of Hough segments in this frame."""
+        return len(self.detection.segments)
 
     def line_message(self, seq: int) -> LineDetection:
         """This result as the LINE topic's message, numbered ``seq``."""
@@ -56,8 +70,8 @@ class FrameResult:
             filtered=self.filtered,
             angle_deg=self.angle_deg,
             segments=self.segments,
-            width=self.width,
-            height=self.height,
+            width=self.detection.width,
+            height=self.detection.height,
             proc_ms=self.proc_ms,
         )
 
@@ -85,18 +99,4 @@ class LineDetector:
         estimate = self._tracker.update(detection.centroid, stamp_ns)
         command = decide(estimate, detection, self._direction_params, self._direction_state)
         proc_ms = (time.perf_counter() - started) * 1000.0
-        return FrameResult(
-            frame_seq=frame_seq,
-            stamp_ns=stamp_ns,
-            found=estimate.found,
-            raw=detection.centroid,
-            filtered=estimate.centroid,
-            angle_deg=detection.angle_deg,
-            segments=len(detection.segments),
-            width=detection.width,
-            height=detection.height,
-            proc_ms=proc_ms,
-            command=command,
-            detection=detection,
-            estimate=estimate,
-        )
+        return FrameResult(frame_seq, stamp_ns, proc_ms, command, detection, estimate)
