@@ -7,6 +7,8 @@ Without a Docker engine, a container is emulated by what matters to the services
   optionally an interface with an address of a private test range, so that peers listening on 0.0.0.0 have an
   address to advertise, as they have on a compose network. Nothing in such a namespace can reach the machine's real
   interfaces: it has no route to them.
+- its shared memory: a /dev/shm of its own (a private mount namespace), so that, as between containers, Zenoh
+  cannot pass payloads through shared memory and camera frames really travel over the network;
 - its file system: a folder standing for the image's WORKDIR (/app), holding what the image puts there
   (config/zenoh, runs/) with the service's bind mounts as symbolic links to their host sources;
 - its process: the service's exact ``command`` and ``environment`` from compose.yaml, with the image's PATH (the
@@ -42,6 +44,7 @@ from deploytools import REPO, clean_env
 
 NETNS_ETC = Path("/etc/netns")
 STOP_GRACE_S = 10.0
+FLIGHT_TIMEOUT_S = 180.0  # wall seconds for the monitor to end a test flight; the short line takes well under a minute
 
 
 def netns_unavailable_reason() -> str | None:
@@ -93,6 +96,16 @@ class NetNamespace:
 
     def argv(self, argv: Sequence[str]) -> list[str]:
         return ["ip", "netns", "exec", self.name, *argv]
+
+    def container_argv(self, argv: Sequence[str]) -> list[str]:
+        """``argv`` in this namespace with a /dev/shm of its own, as a Docker container has (64 MB by default).
+
+        Zenoh moves large payloads between processes that share /dev/shm through shared memory; containers (and
+        separate machines) share none, so without this every camera frame would skip the network being tested.
+        """
+        private_shm = 'mount -t tmpfs -o size=64m,mode=1777 shm /dev/shm && exec "$@"'
+        return self.argv(["unshare", "--mount", "--propagation", "private", "sh", "-c", private_shm, "container",
+                          *argv])
 
     def close(self) -> None:
         # Deleting the namespace removes its interfaces (a veth end takes its peer with it).
@@ -188,7 +201,8 @@ class ComposeStack:
     def popen(self, service: str, argv: Sequence[str]) -> Started:
         log_path = self.tmp_path / "logs" / f"{service}.log"
         namespace = self.namespace_of(service)
-        process = subprocess.Popen(namespace.argv(argv), cwd=self.app_dir(service), env=self.environment(service),
+        process = subprocess.Popen(namespace.container_argv(argv), cwd=self.app_dir(service),
+                                   env=self.environment(service),
                                    stdout=log_path.open("wb"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         started = Started(service, namespace, process, log_path)
         self.started[service] = started
@@ -208,7 +222,7 @@ class ComposeStack:
         for endpoint in listen:
             argv += ["--listen", endpoint]
         log_path = self.tmp_path / "logs" / "zenoh.log"
-        process = subprocess.Popen(self.netns.argv(argv), cwd=REPO, env=clean_env(), stdout=log_path.open("wb"),
+        process = subprocess.Popen(self.netns.container_argv(argv), cwd=REPO, env=clean_env(), stdout=log_path.open("wb"),
                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         self.started["zenoh"] = Started("zenoh", self.netns, process, log_path)
         return self.started["zenoh"]
@@ -220,7 +234,7 @@ class ComposeStack:
         if test[0] != "CMD":
             raise composefile.ComposeError(f"{service}: only CMD healthchecks are modelled")
         try:
-            result = subprocess.run(self.namespace_of(service).argv(test[1:]), cwd=self.app_dir(service),
+            result = subprocess.run(self.namespace_of(service).container_argv(test[1:]), cwd=self.app_dir(service),
                                     env=self.environment(service), capture_output=True,
                                     timeout=_seconds(check["timeout"]))
         except subprocess.TimeoutExpired:
@@ -292,6 +306,20 @@ class ComposeStack:
             text = started.log_path.read_text(errors="replace").splitlines() if started.log_path.exists() else []
             parts.append(f"--- {name} ---\n" + "\n".join(text[-lines:]))
         return "\n".join(parts)
+
+
+def start_observer(netns: NetNamespace, tmp_path: Path, connect: str) -> subprocess.Popen[bytes]:
+    """tests/deploy/observer.py as one more peer on the stack's network, timing frames and commands."""
+    argv = [sys.executable, str(REPO / "tests" / "deploy" / "observer.py"), "--connect", connect,
+            "--zenoh-config", str(REPO / "config" / "zenoh" / "peer.json5"), "--out", str(tmp_path / "observation.json")]
+    return subprocess.Popen(netns.argv(argv), cwd=REPO, env=clean_env(), stdout=(tmp_path / "observer.log").open("wb"),
+                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+
+def the_run_folder(runs: Path) -> Path:
+    folders = [path for path in runs.iterdir() if path.is_dir()]
+    assert len(folders) == 1, f"expected one run folder in {runs}, found {folders}"
+    return folders[0]
 
 
 @contextlib.contextmanager

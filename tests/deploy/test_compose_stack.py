@@ -10,33 +10,13 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from stack import NetNamespace, compose_stack, flight_timing
-
-from deploytools import REPO, clean_env
+from stack import FLIGHT_TIMEOUT_S, NetNamespace, compose_stack, flight_timing, start_observer, the_run_folder
 
 pytestmark = pytest.mark.integration
-
-FLIGHT_TIMEOUT_S = 180.0  # wall seconds for the monitor to end the run; the short flight takes well under a minute
-
-
-def start_observer(netns: NetNamespace, tmp_path: Path, connect: str) -> subprocess.Popen[bytes]:
-    """tests/deploy/observer.py as one more peer on the stack's network, timing frames and commands."""
-    argv = [sys.executable, str(REPO / "tests" / "deploy" / "observer.py"), "--connect", connect,
-            "--zenoh-config", str(REPO / "config" / "zenoh" / "peer.json5"), "--out", str(tmp_path / "observation.json")]
-    return subprocess.Popen(netns.argv(argv), cwd=REPO, env=clean_env(), stdout=(tmp_path / "observer.log").open("wb"),
-                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-
-
-def the_run_folder(runs: Path) -> Path:
-    folders = [path for path in runs.iterdir() if path.is_dir()]
-    assert len(folders) == 1, f"expected one run folder in {runs}, found {folders}"
-    return folders[0]
 
 
 def test_compose_services_fly_the_route_as_local_processes(network_namespaces: None, tmp_path: Path,
