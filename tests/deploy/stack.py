@@ -308,6 +308,20 @@ class ComposeStack:
         return "\n".join(parts)
 
 
+def tcp_sockets(netns: NetNamespace, pid: int, state: str) -> list[tuple[str, str]]:
+    """(local, remote) address:port of the TCP sockets of process ``pid`` in ``state`` (``listening``,
+    ``established``), from iproute2's ss."""
+    listing = subprocess.run(netns.argv(["ss", "-Htnp", "state", state]), capture_output=True, text=True,
+                             check=True).stdout
+    sockets = []
+    for line in listing.splitlines():
+        fields = line.split()
+        if f"pid={pid}," in line:
+            # Without a state column (one state asked for): Recv-Q Send-Q Local Peer Process.
+            sockets.append((fields[2], fields[3]))
+    return sockets
+
+
 def start_observer(netns: NetNamespace, tmp_path: Path, connect: str) -> subprocess.Popen[bytes]:
     """tests/deploy/observer.py as one more peer on the stack's network, timing frames and commands."""
     argv = [sys.executable, str(REPO / "tests" / "deploy" / "observer.py"), "--connect", connect,

@@ -14,9 +14,21 @@ from pathlib import Path
 
 import pytest
 
-from stack import FLIGHT_TIMEOUT_S, NetNamespace, compose_stack, flight_timing, start_observer, the_run_folder
+from stack import (FLIGHT_TIMEOUT_S, NetNamespace, compose_stack, flight_timing, start_observer, tcp_sockets,
+                   the_run_folder)
 
 pytestmark = pytest.mark.integration
+
+
+def detector_to_camera_sim_links(stack) -> list[tuple[str, str]]:
+    """Established TCP connections between the detector and camera_sim (either may have opened it)."""
+    netns = stack.netns
+    camera_pid, detector_pid = stack.started["camera_sim"].process.pid, stack.started["detector"].process.pid
+    camera_ends = {local for local, _ in tcp_sockets(netns, camera_pid, "established")}
+    camera_listening = {local for local, _ in tcp_sockets(netns, camera_pid, "listening")}
+    camera_ports = {end.rsplit(":", 1)[1] for end in camera_listening}
+    return [(local, remote) for local, remote in tcp_sockets(netns, detector_pid, "established")
+            if remote in camera_ends or remote.rsplit(":", 1)[1] in camera_ports]
 
 
 def test_compose_services_fly_the_route_as_local_processes(network_namespaces: None, tmp_path: Path,
@@ -29,9 +41,12 @@ def test_compose_services_fly_the_route_as_local_processes(network_namespaces: N
             observer = start_observer(compose_network, tmp_path, "tcp/127.0.0.1:7447")
             stack.up()
             stack.wait_healthy("camera_sim")  # its own healthcheck, which nothing in compose waits for
+            direct_link = detector_to_camera_sim_links(stack)
             monitor_code = stack.wait_exit("monitor", FLIGHT_TIMEOUT_S)
             observer.wait(30)
             exit_codes = stack.down()
+    # Gossip (router.json5, peer.json5) let the detector open its own link to camera_sim: frames take no detour.
+    assert direct_link, "no direct detector <-> camera_sim link: frames went through the router"
     assert monitor_code == 0, stack.logs()
     assert {name: code for name, code in exit_codes.items() if name != "monitor"} == {
         "zenoh": 0, "camera_sim": 0, "detector": 0, "navigator": 0}, stack.logs()
