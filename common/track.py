@@ -60,7 +60,7 @@ class Track:
     name: str
     description: str
     source_file: str
-    floor_extent_m: tuple[float, float, float, float]  # x_min, y_min, x_max, y_max
+    floor_extent_m: tuple[float, float, float, float]  # x_min, y_min, x_max, y_max (grown to cover the paint)
     floor_rgb: tuple[int, int, int]
     lines: tuple[PaintedLine, ...]
     start: Pose2D
@@ -226,6 +226,25 @@ def _object(value: Any, source: str, name: str) -> dict[str, Any]:
     return value
 
 
+FLOOR_MARGIN_M = 0.5  # floor kept around paint that runs past the declared extent
+
+
+def _cover_paint(extent: tuple[float, ...], lines: list[PaintedLine]) -> tuple[float, float, float, float]:
+    """The floor extent grown, where needed, so that every painted line lies on the floor.
+
+    Paint off the floor could not be seen, so a route that runs past the declared rectangle (env1's last leg does,
+    by about 0.5 m) would end early for the camera. Growing the floor keeps the whole route flyable.
+    """
+    x_min, y_min, x_max, y_max = extent
+    for line in lines:
+        pad = line.width_m / 2 + FLOOR_MARGIN_M
+        lo, hi = line.points.min(axis=0), line.points.max(axis=0)
+        if lo[0] < x_min or lo[1] < y_min or hi[0] > x_max or hi[1] > y_max:
+            x_min, y_min = min(x_min, lo[0] - pad), min(y_min, lo[1] - pad)
+            x_max, y_max = max(x_max, hi[0] + pad), max(y_max, hi[1] + pad)
+    return (float(x_min), float(y_min), float(x_max), float(y_max))
+
+
 def parse_track(data: Any, source: str = "<track>") -> Track:
     """Validate decoded JSON as a track; raises TrackError naming the field."""
     data = _object(data, source, "<top level>")
@@ -264,6 +283,7 @@ def parse_track(data: Any, source: str = "<track>") -> Track:
         dash = raw_line.get("dash_m")
         dash_m = None if dash is None else _numbers(dash, 2, source, f"{where}.dash_m", positive=True)
         lines.append(PaintedLine(role, points, closed, width, rgb, dash_m))  # type: ignore[arg-type]
+    extent = _cover_paint(extent, lines)
     routes = [line for line in lines if line.role == "route"]
     if len(routes) != 1:
         raise _fail(source, "lines", f"expected exactly one line with role 'route', found {len(routes)}")

@@ -81,3 +81,14 @@ def test_progress_through_a_self_crossing_route() -> None:
         progress, xte = follower.update(route.point_at(s) + [0.0, 0.03])
         assert progress == pytest.approx(s, abs=0.1), f"expected progress {s:.2f}, got {progress:.2f}"
         assert xte < 0.04
+
+
+def test_floor_grows_to_cover_paint_past_its_extent() -> None:
+    env1 = track.load_track("env1")  # its last leg runs past the declared floor rectangle
+    x_min, y_min, x_max, y_max = env1.floor_extent_m
+    points = env1.route_line.points
+    assert (points[:, 0] >= x_min).all() and (points[:, 1] >= y_min).all()
+    assert (points[:, 0] <= x_max).all() and (points[:, 1] <= y_max).all()
+    assert env1.floor_extent_m[2] == 6.73  # sides the paint stays inside are left alone
+    env2 = track.load_track("env2")
+    assert env2.floor_extent_m == (-4.0, -2.7, 6.0, 7.3)
