@@ -196,7 +196,7 @@ def hough(edge_map: np.ndarray, params: DetectionParams) -> np.ndarray:
         minLineLength=params.hough_min_line_length_px,
         maxLineGap=params.hough_max_line_gap_px,
     )
-    # Depending on the OpenCV version "no line" is None or an empty (0, 4) array; found lines are (N, 1, 4).
+    # Depending on the OpenCV version "no line" is None or an empty (0, 4) array, and lines are (N, 1, 4) or (N, 4).
     segments = np.zeros((0, 4), np.float32) if lines is None else lines.reshape(-1, 4).astype(np.float32)
     segments.setflags(write=False)  # it ends up in a frozen Detection
     return segments
