@@ -322,12 +322,24 @@ def tcp_sockets(netns: NetNamespace, pid: int, state: str) -> list[tuple[str, st
     return sockets
 
 
-def start_observer(netns: NetNamespace, tmp_path: Path, connect: str) -> subprocess.Popen[bytes]:
-    """tests/deploy/observer.py as one more peer on the stack's network, timing frames and commands."""
+@contextlib.contextmanager
+def observer(netns: NetNamespace, tmp_path: Path, connect: str) -> Iterator[subprocess.Popen[bytes]]:
+    """tests/deploy/observer.py as one more peer on the stack's network, timing frames and commands; stopped (it
+    then writes what it has) when the context ends, whatever happened."""
     argv = [sys.executable, str(REPO / "tests" / "deploy" / "observer.py"), "--connect", connect,
             "--zenoh-config", str(REPO / "config" / "zenoh" / "peer.json5"), "--out", str(tmp_path / "observation.json")]
-    return subprocess.Popen(netns.argv(argv), cwd=REPO, env=clean_env(), stdout=(tmp_path / "observer.log").open("wb"),
-                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    process = subprocess.Popen(netns.argv(argv), cwd=REPO, env=clean_env(), stdout=(tmp_path / "observer.log").open("wb"),
+                               stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    try:
+        yield process
+    finally:
+        if process.poll() is None:
+            process.send_signal(signal.SIGTERM)
+        try:
+            process.wait(STOP_GRACE_S)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
 
 
 def the_run_folder(runs: Path) -> Path:

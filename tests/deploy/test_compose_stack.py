@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from stack import (FLIGHT_TIMEOUT_S, NetNamespace, compose_stack, flight_timing, start_observer, tcp_sockets,
+from stack import (FLIGHT_TIMEOUT_S, NetNamespace, compose_stack, flight_timing, observer, tcp_sockets,
                    the_run_folder)
 
 pytestmark = pytest.mark.integration
@@ -37,13 +37,13 @@ def test_compose_services_fly_the_route_as_local_processes(network_namespaces: N
     with NetNamespace(f"mlcompose{os.getpid() % 100000}") as compose_network:
         # A stand-in for the compose network's interface, so peers have an address to give each other by gossip.
         compose_network.add_local_network("mlnet0", "10.199.1.1/24")
-        with compose_stack(tmp_path=tmp_path, netns=compose_network, variables=flight_variables) as stack:
-            observer = start_observer(compose_network, tmp_path, "tcp/127.0.0.1:7447")
+        with compose_stack(tmp_path=tmp_path, netns=compose_network, variables=flight_variables) as stack, \
+                observer(compose_network, tmp_path, "tcp/127.0.0.1:7447") as timing_observer:
             stack.up()
             stack.wait_healthy("camera_sim")  # its own healthcheck, which nothing in compose waits for
             direct_link = detector_to_camera_sim_links(stack)
             monitor_code = stack.wait_exit("monitor", FLIGHT_TIMEOUT_S)
-            observer.wait(30)
+            timing_observer.wait(30)  # it ends by itself a second after the landing
             exit_codes = stack.down()
     # Gossip (router.json5, peer.json5) let the detector open its own link to camera_sim: frames take no detour.
     assert direct_link, "no direct detector <-> camera_sim link: frames went through the router"

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from stack import (FLIGHT_TIMEOUT_S, NetNamespace, compose_stack, flight_timing, link_with_veth, start_observer,
+from stack import (FLIGHT_TIMEOUT_S, NetNamespace, compose_stack, flight_timing, link_with_veth, observer,
                    the_run_folder)
 
 pytestmark = pytest.mark.integration
@@ -57,14 +57,14 @@ def test_a_flight_completes_with_the_detector_in_another_namespace_behind_the_ro
         link = f"mll{suffix}"
         link_with_veth(vehicle, f"{VEHICLE_ADDRESS}/30", ground, f"{GROUND_ADDRESS}/30", name=link)
         with compose_stack(tmp_path=tmp_path, netns=vehicle, variables=flight_variables,
-                           placement={"detector": ground}, overrides={"detector": GROUND_STATION_DETECTOR}) as stack:
-            observer = start_observer(vehicle, tmp_path, "tcp/127.0.0.1:7447")
+                           placement={"detector": ground}, overrides={"detector": GROUND_STATION_DETECTOR}) as stack, \
+                observer(vehicle, tmp_path, "tcp/127.0.0.1:7447") as timing_observer:
             stack.up()
             stack.wait_healthy("camera_sim")
             # Mid-flight: everything the ground station has open goes to the router across the link.
             ground_links = tcp_peers(ground)
             monitor_code = stack.wait_exit("monitor", FLIGHT_TIMEOUT_S)
-            observer.wait(30)
+            timing_observer.wait(30)  # it ends by itself a second after the landing
             exit_codes = stack.down()
             ground_received_b = received_bytes(ground, f"{link}b")
     assert ground_links == {f"{VEHICLE_ADDRESS}:7447"}, f"the detector's links: {ground_links}"
