@@ -221,11 +221,11 @@ class SimShell:
             lag = time.monotonic() - publish_at
             if lag > BEHIND_SLACK_S:  # slower than real time: slip the schedule rather than sprint to catch up
                 self._wall_start_s += lag
+                publish_at += lag
                 if time.monotonic() - behind_logged_s > SUMMARY_INTERVAL_S:
                     log.warning("%.0f ms behind the wall clock at t=%.2f s: slipping", lag * 1e3, sim.time_s)
                     behind_logged_s = time.monotonic()
-            else:
-                self.drain_until(publish_at)
+            self.drain_until(publish_at)  # in the past when late: then it only takes what is waiting
             self.publish(frame)
             if (sim.phase == FlightPhase.FOLLOW
                     and time.monotonic() - self.last_command_wall_s > s.failsafe_s):

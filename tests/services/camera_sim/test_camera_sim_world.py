@@ -112,10 +112,11 @@ def test_top_down_render_shows_the_route_where_it_is(client: BulletClient) -> No
     grey = np.all(np.abs(image.astype(int) - FLOOR_BGR) <= MAX_COLOUR_ERR, axis=2)
     assert grey.mean() > 0.85, f"expected mostly grey floor, got {grey.mean():.2f}"
     assert (grey | yellow).mean() > 0.99, "the floor shows only grey and the line's yellow (plus edge pixels)"
-    # The line's rendered width matches its 0.10 m (within a pixel).
+    # The line's rendered width matches its 0.10 m: within 1.5 pixels, since both the texels (5 mm) and the pixels
+    # (7.2 mm here) quantise it and where the texel grid falls depends on the floor's extent.
     row, _ = pixel_of(1.8, 0.0, cx, cy, m_per_px)
     width_px = int(yellow[row].sum())
-    assert abs(width_px * m_per_px - 0.10) <= m_per_px + 1e-9, f"line {width_px * m_per_px:.3f} m wide in the image"
+    assert abs(width_px - 0.10 / m_per_px) <= 1.5, f"line {width_px * m_per_px:.3f} m wide in the image"
 
 
 def test_top_down_render_shows_dashes_as_gaps(client: BulletClient) -> None:
