@@ -34,7 +34,7 @@ max_predict_frames: 5       # frames without a detection that are predicted befo
 max_frame_gap_s: 1.0        # a longer gap between frame stamps, or a stamp going back, restarts the track
 
 # --- direction decision ---
-dead_band_frac: 0.1         # |centroid x - centre| / width up to this is FORWARD (0.1 = 32 px at 320 px)
+dead_band_frac: 0.05        # |centroid x - centre| / width up to this is FORWARD (0.05 = 16 px at 320 px; 0.1 let the paper policy keep ~0.14 m of sideways offset)
 end_row_frac: 0.5           # END needs the topmost line pixel below this fraction of the height
 end_entry_row_frac: 0.75    # ... and the lowest line pixel below this fraction (the line comes from under the vehicle)
 end_confirm_frames: 5       # ... for this many frames in a row

@@ -56,7 +56,7 @@ class DetectorSettings:
     max_predict_frames: int = _setting(5, "frames without a detection the tracker predicts before it is lost")
     max_frame_gap_s: float = _setting(1.0, "a longer gap between frame stamps restarts the tracker (s)")
     # -- direction decision ------------------------------------------------------------------------------------------
-    dead_band_frac: float = _setting(0.1, "|centroid x offset| / width below which the command is forward")
+    dead_band_frac: float = _setting(0.05, "|centroid x offset| / width below which the command is forward")
     end_row_frac: float = _setting(0.5, "END needs the line's topmost pixel below this fraction of the height")
     end_entry_row_frac: float = _setting(0.75, "END needs the line's lowest pixel below this fraction of the height")
     end_confirm_frames: int = _setting(5, "consecutive end-of-line frames before END is said")

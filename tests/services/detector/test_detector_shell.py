@@ -99,9 +99,12 @@ def _wait_until_connected(harness: Harness) -> None:
 
 def test_each_frame_is_answered_with_its_line_and_direction(harness: Harness) -> None:
     cases = [(-90, Command.LEFT), (0, Command.FORWARD), (90, Command.RIGHT)]
-    for frame_seq, (offset_px, expected) in enumerate(cases, start=1):
-        harness.send(frame_seq, image_line(offset_px, 0, 25))
-        line, direction = harness.answers(frame_seq)
+    frames_per_case = 3  # the Kalman filter needs a couple of frames to settle after the line jumps 90 px
+    for case, (offset_px, expected) in enumerate(cases):
+        for repeat in range(frames_per_case):
+            frame_seq = 1 + case * frames_per_case + repeat
+            harness.send(frame_seq, image_line(offset_px, 0, 25))
+            line, direction = harness.answers(frame_seq)
         assert line.stamp_ns == direction.stamp_ns == frame_seq * FRAME_NS, "the frame's stamp is carried through"
         assert line.found and line.raw is not None and line.filtered is not None
         assert abs(line.raw[0] - (159.5 + offset_px)) < 8.0
