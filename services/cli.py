@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "navigator": ("services.navigator.shell:main", "directions to velocity commands"),
     "monitor": ("services.monitor.shell:main", "rates, altitude, cross-track error, run folder"),
     "detect": ("services.detector.offline:main", "run the detector on image files (--json for JSON lines)"),
+    "report": ("services.monitor.report:main", "rebuild the flight report (figures, report.html) of a run folder"),
     "router": ("services.router:main", "a Zenoh router for services run by hand (default tcp/127.0.0.1:7447)"),
     "health": ("services.health:main", "exit 0 if a service's liveliness token is present (compose healthcheck)"),
 }

@@ -13,3 +13,7 @@ exit_on_end: true         # exit once the run folder is written (0 completed, 1 
 rate_window_s: 1.0        # sliding window of the topic rates
 land_grace_s: 30.0        # wall seconds to wait for a landing after the monitor asked for one
 status_interval_s: 5.0    # status log line period when stderr is not a terminal
+record_mcap: true         # every message of the vehicle to <run folder>/flight.mcap (opens in Foxglove)
+record_every_nth_frame: 1 # keep the pixels of every Nth camera frame only (noisy frames compress badly)
+record_compression: zstd  # MCAP chunk compression: zstd, lz4 or none
+report: true              # figures and report.html into the run folder at the end of the run

@@ -1,5 +1,9 @@
 """The run folder: time series as CSV files, streamed row by row, and metrics.json at the end.
 
+At the end also: ``run.json`` (configuration and versions), ``track.json`` (a copy of the world flown, so that the
+report never depends on where the track file was), and ``frame.png`` + ``frame.json`` (the camera frame figure 6
+shows, with its centroids). The MCAP recording and the report are written by their own modules.
+
 Every CSV row is handed to the operating system as it is written (line-buffered files), so a monitor that is killed
 loses at most the rows still waiting to be joined; metrics.json is replaced atomically (write, then rename), so a
 reader never sees half a file. Column meanings and units: docs/monitor.md.
@@ -11,12 +15,15 @@ import csv
 import json
 import math
 import os
+import shutil
 from collections.abc import Iterable, Sequence
 from datetime import datetime
 from pathlib import Path
 from typing import Any, TextIO
 
-from common.messages import VehicleState
+import cv2
+
+from common.messages import CameraImage, LineDetection, VehicleState
 from services.monitor.rates import NS_PER_S
 from services.monitor.stats import FrameRecord
 
@@ -117,10 +124,33 @@ class RunFolder:
         self._rates.writerow([_cell(v) for v in row])
 
     def write_metrics(self, metrics: dict[str, Any]) -> Path:
-        target = self.path / "metrics.json"
-        partial = self.path / "metrics.json.tmp"
-        partial.write_text(json.dumps(_json_safe(metrics), indent=2, allow_nan=False) + "\n")
+        return self.write_json("metrics.json", metrics)
+
+    def write_json(self, name: str, data: dict[str, Any]) -> Path:
+        """``name`` as strict JSON, replaced atomically (written beside, then renamed)."""
+        target = self.path / name
+        partial = self.path / f"{name}.tmp"
+        partial.write_text(json.dumps(_json_safe(data), indent=2, allow_nan=False) + "\n")
         os.replace(partial, target)
+        return target
+
+    def copy_track(self, track_file: Path) -> Path:
+        target = self.path / "track.json"
+        shutil.copyfile(track_file, target)
+        return target
+
+    def write_frame(self, image: CameraImage, line: LineDetection) -> Path:
+        """frame.png (lossless) and frame.json: its seq, sim time and the detection's centroids (px)."""
+        ok, png = cv2.imencode(".png", image.to_array())
+        if not ok:
+            raise OSError("cv2.imencode could not encode the frame as PNG")
+        target = self.path / "frame.png"
+        target.write_bytes(png.tobytes())
+        self.write_json("frame.json", {
+            "frame_seq": image.seq, "sim_s": image.stamp_ns / NS_PER_S, "width": image.width,
+            "height": image.height, "raw": line.raw, "filtered": line.filtered, "angle_deg": line.angle_deg,
+            "found": line.found, "segments": line.segments,
+        })
         return target
 
     def close(self) -> None:

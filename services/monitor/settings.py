@@ -9,6 +9,8 @@ from common.messages import VelocityCommand
 from common.track import load_track
 from services.navigator.settings import Policy
 
+RECORD_COMPRESSIONS = ("zstd", "lz4", "none")
+
 
 @dataclass(frozen=True)
 class MonitorSettings:
@@ -35,6 +37,14 @@ class MonitorSettings:
         "help": "wall seconds to wait for a landing after the monitor asked for one, before ending the run anyway"})
     status_interval_s: float = field(default=5.0, metadata={
         "help": "wall seconds between status log lines when stderr is not a terminal"})
+    record_mcap: bool = field(default=True, metadata={
+        "help": "record every message of the vehicle to <run folder>/flight.mcap (opens in Foxglove)"})
+    record_every_nth_frame: int = field(default=1, metadata={
+        "help": "keep the pixels of every Nth camera frame only (each frame's other fields are always kept)"})
+    record_compression: str = field(default="zstd", metadata={
+        "help": "MCAP chunk compression: zstd, lz4 or none"})
+    report: bool = field(default=True, metadata={
+        "help": "write the figures and report.html into the run folder at the end of the run"})
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad setting (a world that does not load is one)."""
@@ -53,6 +63,11 @@ class MonitorSettings:
             raise ValueError(f"timeout_s {self.timeout_s}: must be > 0 (or none)")
         if self.end_tolerance_m < 0.0:
             raise ValueError(f"end_tolerance_m {self.end_tolerance_m}: must be >= 0")
+        if self.record_every_nth_frame < 1:
+            raise ValueError(f"record_every_nth_frame {self.record_every_nth_frame}: must be >= 1")
+        if self.record_compression not in RECORD_COMPRESSIONS:
+            raise ValueError(f"record_compression {self.record_compression!r}: choose one of "
+                             f"{', '.join(RECORD_COMPRESSIONS)}")
         for name in ("target_altitude_m", "rate_window_s", "land_grace_s", "status_interval_s"):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"{name} {getattr(self, name)}: must be > 0")

@@ -15,9 +15,14 @@ returns 0 if the run completed, else 1. Stopped early (SIGTERM, Ctrl-C), it stil
 Live status: one line on stderr updated in place every second when stderr is a terminal, else a log line every
 ``status_interval_s``.
 
+Evidence of the flight (docs/report.md): with ``record_mcap`` every message is recorded to ``flight.mcap`` in the run
+folder as it arrives; at the end the run folder also gets ``run.json``, ``track.json``, ``frame.png``/``frame.json``
+and, with ``report``, the figures and ``report.html``.
+
 Config keys (services/monitor/settings.py, defaults in default.yaml; env MAVLINE_MONITOR_<KEY>, CLI --key):
 world, laps, policy, speed_mps, out_dir, run_dir, timeout_s, end_tolerance_m, target_altitude_m, exit_on_end,
-rate_window_s, land_grace_s, status_interval_s; plus the connection flags of common/config.py. See docs/monitor.md.
+rate_window_s, land_grace_s, status_interval_s, record_mcap, record_every_nth_frame, record_compression, report;
+plus the connection flags of common/config.py. See docs/monitor.md.
 """
 
 from __future__ import annotations
@@ -35,10 +40,14 @@ from common.config import ConfigError
 from common.messages import (CameraImage, Direction, FlightRequest, LineDetection, MonitorStats, Phase, Request,
                              VehicleState, VelocityCommand)
 from common.node import Node, Publisher, Received, service_main
-from common.track import RouteFollower, Track, load_track
+from common.track import RouteFollower, Track, load_track, resolve_world
+from services.monitor.progress import bar
 from services.monitor.rates import NS_PER_S, TopicRates
 from services.monitor.record import RunFolder, auto_run_dir
+from services.monitor.recording import McapRecorder
+from services.monitor.run_info import run_info
 from services.monitor.settings import MonitorSettings
+from services.monitor.snapshot import FrameChooser
 from services.monitor.stats import FlightStats, FrameLog, FrameRecord, RunEnd, progress_pct
 
 log = logging.getLogger(__name__)
@@ -49,6 +58,7 @@ TICK_NS = NS_PER_S  # stats, rates.csv and the status line: once a second of wal
 # frames are still on their way (topics are not ordered with respect to each other).
 END_SETTLE_NS = 300_000_000
 ALIVE = "alive"
+MCAP_FILE = "flight.mcap"
 
 
 class MonitorLoop:
@@ -73,8 +83,14 @@ class MonitorLoop:
                                                                                self.started_utc)
         try:
             self.folder = RunFolder(run_dir, self.rates.names, start_wall_ns)
+            self.recorder = McapRecorder(run_dir / MCAP_FILE, node.vehicle_id, track, settings.record_every_nth_frame,
+                                         settings.record_compression) if settings.record_mcap else None
         except OSError as exc:
             raise ConfigError(f"run folder {run_dir}: cannot write ({exc.strerror or exc})") from None
+        # The recording's times are on the wall clock's epoch; the loop's clock is monotonic: convert once.
+        self._epoch_minus_wall_ns = time.time_ns() - time.monotonic_ns()
+        self.frame_chooser = FrameChooser()
+        self.camera: dict[str, Any] | None = None  # the camera as the first frame describes it, for run.json
         self.stats_pub: Publisher = node.publisher(topics.STATS)
         self.request_pub: Publisher = node.publisher(topics.REQUEST)
         self.sim_now_ns = 0  # the newest stamp on any topic: the sim clock as far as the monitor knows
@@ -103,14 +119,20 @@ class MonitorLoop:
         self.sim_now_ns = max(self.sim_now_ns, message.stamp_ns)
         if self.finished:
             return  # the flight is over: keep the rates for the stats, record nothing more
+        self._record(message, wall_ns)
         if isinstance(message, VehicleState):
             self._on_state(message, wall_ns)
         elif isinstance(message, CameraImage):
             self.frames.add_frame(message.seq, wall_ns)
             self.flight.add_camera_frame(message.seq)
+            self.frame_chooser.add_frame(message)
+            if self.camera is None:
+                self.camera = {"width": message.width, "height": message.height, "encoding": message.encoding,
+                               "hfov_deg": message.hfov_deg, "pitch_deg": message.pitch_deg}
         elif isinstance(message, LineDetection):
             self.frames.add_line(message, wall_ns)
             self.flight.add_line(message.found, self.phase is Phase.FOLLOW)
+            self.frame_chooser.add_line(message, self.phase is Phase.FOLLOW)
         elif isinstance(message, Direction):
             self.frames.add_direction(message, wall_ns)
         elif isinstance(message, VelocityCommand):
@@ -120,6 +142,15 @@ class MonitorLoop:
             self.land_requests.append({"sim_s": message.stamp_ns / NS_PER_S, "reason": message.reason})
         for record in self.frames.pop_finished(wall_ns):
             self._on_frame_record(record)
+
+    def _record(self, message: Any, wall_ns: int) -> None:
+        if self.recorder is None:
+            return
+        try:
+            self.recorder.write(message, wall_ns + self._epoch_minus_wall_ns)
+        except Exception as exc:  # the SDK's I/O errors have their own types; a full disk must not stop the run
+            log.error("recording to %s failed (%s): recording stops, the run goes on", self.recorder.path, exc)
+            self.recorder = None
 
     def _on_alive(self, key: str, appeared: bool) -> None:
         service = key.rsplit("/", 1)[-1]
@@ -178,8 +209,9 @@ class MonitorLoop:
             line = f"waiting for {topics.STATE.key(self.node.vehicle_id)}"
         else:
             xte = "n/a" if self.xte_m is None else f"{self.xte_m:.3f} m"
+            pct = progress_pct(self.progress_m, self.run_end.target_m)
             line = (f"{state.phase.value:<8} sim {state.stamp_ns / NS_PER_S:7.1f} s  "
-                    f"progress {progress_pct(self.progress_m, self.run_end.target_m):5.1f} %  "
+                    f"progress {bar(pct / 100.0, 12) + ' ' if self._tty else ''}{pct:5.1f} %  "
                     f"alt {state.position[2]:.2f} m  xte {xte}  camera {camera_fps:4.1f} fps")
         if self._tty:
             sys.stderr.write(f"\r{line}\x1b[K")
@@ -201,14 +233,41 @@ class MonitorLoop:
             self.flight.end(self.flight.last_stamp_ns, wall_ns)
         for record in self.frames.pop_all(wall_ns):
             self._on_frame_record(record)
-        path = self.folder.write_metrics(self.metrics(wall_ns))
+        metrics = self.metrics(wall_ns)
+        if self.recorder is not None:
+            recorded = self.recorder.close({"world": self.settings.world, "started_utc": metrics["started_utc"]})
+            metrics["recording"] = recorded.as_metrics()
+            log.info("recorded %d frames (%.3f ms each on average) in %s", recorded.frames_written,
+                     recorded.write_ms_per_frame_mean or 0.0, recorded.path)
+        path = self.folder.write_metrics(metrics)
         self.folder.close()
         self.finished = True
         if self._tty:
             sys.stderr.write("\n")
         log.info("run %s (%s): %.1f %% of the route; metrics in %s", self.run_end.end_reason,
                  "completed" if self.run_end.completed else "not completed", self.run_end.completion_pct, path)
+        self._write_evidence(metrics)
         return path
+
+    def _write_evidence(self, metrics: dict[str, Any]) -> None:
+        """run.json, track.json, frame.png and the report: after metrics.json, and never a reason to fail the run."""
+        try:
+            self.folder.write_json("run.json", run_info(self.node.vehicle_id, self.settings.world, self.track.name,
+                                                        metrics["started_utc"], self.settings, self.camera))
+            self.folder.copy_track(resolve_world(self.settings.world))
+            if self.frame_chooser.best is not None:
+                self.folder.write_frame(*self.frame_chooser.best)
+        except (OSError, ValueError) as exc:
+            log.error("could not write the run's description into %s: %s", self.folder.path, exc)
+        if not self.settings.report:
+            return
+        from services.monitor.report import build_report  # matplotlib: imported only when a report is made
+        try:
+            result = build_report(self.folder.path)
+        except Exception as exc:  # a report is evidence, not the run: log whatever went wrong, keep the exit code
+            log.error("no report for %s: %s: %s", self.folder.path, type(exc).__name__, exc)
+            return
+        log.info("report %s (%d figures, %.1f s)", result.html_path, len(result.figure_paths), result.build_s)
 
     def metrics(self, wall_ns: int) -> dict[str, Any]:
         settings, route, run_end = self.settings, self.track.route, self.run_end
