@@ -4,6 +4,10 @@ camera_sim listens on ``--listen`` (default ``tcp/127.0.0.1:7447``) so outside t
 live system; the detector, navigator and monitor connect to it and listen on loopback ports of their own, so peers
 find each other directly (Zenoh gossip) and no traffic leaves the machine.
 
+With ``--view`` a fifth process, ``mavline view``, serves the flight live to Foxglove on ws://127.0.0.1:8765 (see
+docs/report.md). Before starting anything the launcher writes ``launch.json`` into the run folder: the command, and
+each service's arguments and effective settings, for the flight report.
+
 The run ends by itself when the monitor has written the run folder (the vehicle landed or crashed, or the timeout
 passed); then every process is stopped and the exit code says whether the flight completed:
 0 completed, 1 not completed (or crashed), 2 bad command line or configuration, 3 a service died.
@@ -28,24 +32,28 @@ from pathlib import Path
 from common import config, topics
 from common.node import setup_logging
 from common.track import TrackError, load_track
+from services.monitor.run_info import launch_info
 
 log = logging.getLogger("mavline.up")
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+DEFAULT_VIEW_PORT = 8765
 STOP_GRACE_S = 5.0
 EXIT_COMPLETED, EXIT_NOT_COMPLETED, EXIT_CONFIG, EXIT_SERVICE_DIED = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
 class ServiceSpec:
-    """One process to start: its service name and its full argument list after ``python -m services.<name>``."""
+    """One process to start: its service name and its full argument list after ``python -m services.<name>`` (or
+    ``python -m <module>`` when the module is not the service's package)."""
 
     service: str
     args: tuple[str, ...]
+    module: str | None = None
 
     @property
     def argv(self) -> list[str]:
-        return [sys.executable, "-m", f"services.{self.service}", *self.args]
+        return [sys.executable, "-m", self.module or f"services.{self.service}", *self.args]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -67,6 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"endpoint camera_sim listens on, for outside tools (default {DEFAULT_LISTEN})")
     parser.add_argument("--id", dest="vehicle_id", default=topics.DEFAULT_VEHICLE_ID, help="vehicle id (mav0)")
     parser.add_argument("--log-level", type=str.upper, choices=config.LOG_LEVELS, default="INFO")
+    parser.add_argument("--view", nargs="?", type=int, const=DEFAULT_VIEW_PORT, default=None, metavar="PORT",
+                        help=f"also serve a live view for Foxglove on ws://127.0.0.1:PORT (default {DEFAULT_VIEW_PORT})")
     return parser
 
 
@@ -78,13 +88,27 @@ def plan_services(args: argparse.Namespace, run_dir: Path) -> list[ServiceSpec]:
     speed = ("--speed-mps", str(args.speed)) if args.speed is not None else ()
     policy = ("--policy", args.policy) if args.policy is not None else ()
     timeout = ("--timeout-s", str(args.timeout)) if args.timeout is not None else ()
-    return [
+    specs = [
         ServiceSpec("camera_sim", (*shared, "--listen", args.listen, "--world", args.world, "--clock", args.clock)),
         ServiceSpec("detector", (*shared, *connect, *own_port)),
         ServiceSpec("navigator", (*shared, *connect, *own_port, *speed, *policy)),
         ServiceSpec("monitor", (*shared, *connect, *own_port, "--world", args.world, "--laps", str(args.laps),
                                 "--run-dir", str(run_dir), *speed, *policy, *timeout)),
     ]
+    if getattr(args, "view", None) is not None:
+        specs.append(ServiceSpec("view", (*shared, *connect, *own_port, "--world", args.world, "--port",
+                                          str(args.view)), module="services.monitor.view_shell"))
+    return specs
+
+
+def write_launch_file(run_dir: Path, argv: Sequence[str], specs: Sequence[ServiceSpec]) -> None:
+    """launch.json in the run folder (which the monitor then fills); a failure costs the report its settings only."""
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        info = launch_info(["mavline", "up", *argv], {spec.service: spec.args for spec in specs}, os.environ)
+        (run_dir / "launch.json").write_text(json.dumps(info, indent=2) + "\n")
+    except (OSError, TypeError, ValueError) as exc:
+        log.warning("could not write %s: %s", run_dir / "launch.json", exc)
 
 
 def _die_with_parent() -> None:
@@ -152,6 +176,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         problems.append(f"--laps {args.laps}: expected at least 1")
     if args.timeout is not None and args.timeout <= 0:
         problems.append(f"--timeout {args.timeout}: expected > 0 seconds")
+    if args.view is not None and not 0 < args.view <= 65535:
+        problems.append(f"--view {args.view}: expected a port 1..65535")
     if problems:
         print(f"mavline up: error: {problems[0]}", file=sys.stderr)
         return EXIT_CONFIG
@@ -163,11 +189,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     started = time.monotonic()
     hard_deadline = None if args.timeout is None else started + args.timeout + 120.0
+    specs = plan_services(args, run_dir)
+    write_launch_file(run_dir, list(sys.argv[1:] if argv is None else argv), specs)
     try:
-        for spec in plan_services(args, run_dir):
+        for spec in specs:
             group.start(spec)
         log.info("flying %s (%s clock); run folder %s; live system on %s", args.world, args.clock, run_dir,
                  args.listen)
+        if args.view is not None:
+            log.info("live view on ws://127.0.0.1:%d (Foxglove: Open connection -> Foxglove WebSocket)", args.view)
         while True:
             exited = group.exited()
             if "monitor" in exited:
