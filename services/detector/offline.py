@@ -10,6 +10,11 @@ Images are independent: the tracker and the end-of-line count are reset before e
 Kalman filter's first estimate, which equals ``raw``. Settings load as for the service (``default.yaml``, then
 ``--config``, ``MAVLINE_DETECTOR_<KEY>``, ``--<key>``). A missing or unreadable image, or a bad setting, prints one
 line on stderr and the exit code is 2 (the other images are still processed).
+
+``mavline detect --mcap FILE.mcap [--json]`` runs it instead over the camera frames of a flight recording (the
+monitor's ``flight.mcap``), in order and as one stream (the tracker is not reset between frames, as in the live
+service); each line also has the frame's ``frame_seq`` and ``stamp_ns``. A file that is not a readable recording is
+one line on stderr and exit code 2.
 """
 
 from __future__ import annotations
@@ -40,7 +45,8 @@ class ImageError(Exception):
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=PROG, description="Run the line detector on image files.")
-    parser.add_argument("inputs", nargs="+", metavar="IMAGE_OR_DIR", help="image files or directories of images")
+    parser.add_argument("inputs", nargs="*", metavar="IMAGE_OR_DIR", help="image files or directories of images")
+    parser.add_argument("--mcap", metavar="FILE", help="instead of images: the camera frames of a flight recording")
     parser.add_argument("--json", action="store_true", help="print one JSON object per image")
     config.add_settings_arguments(parser, DetectorSettings)
     return parser
@@ -109,13 +115,18 @@ TABLE_HEADER = f"{'file':<40} {'found':<5} {'raw':>13} {'filtered':>13} {'angle'
 
 def main(argv: Sequence[str] | None = None) -> int:
     # Intermixed, so options may come between the image paths: `mavline detect a.jpg --json b.jpg`.
-    args = _parser().parse_intermixed_args(argv)
+    parser = _parser()
+    args = parser.parse_intermixed_args(argv)
+    if bool(args.inputs) == bool(args.mcap):
+        parser.error("give IMAGE_OR_DIR... or --mcap FILE (one of the two)")
     try:
         settings = config.load_settings(DetectorSettings, "detector", args, defaults_file=DEFAULTS_FILE)
     except config.ConfigError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
     try:
+        if args.mcap:
+            return _detect_recording(args, LineDetector(settings))
         return _detect_all(args, LineDetector(settings))
     except BrokenPipeError:
         # The reader went away (`mavline detect dir | head`): stop quietly. Point stdout at devnull so the
@@ -142,6 +153,25 @@ def _detect_all(args: argparse.Namespace, detector: LineDetector) -> int:
         row = record(path, detector.process(image, frame_seq=index, stamp_ns=0))
         print(json.dumps(row) if args.json else _table_row(row), flush=True)
     return EXIT_ERROR if failed else 0
+
+
+
+def _detect_recording(args: argparse.Namespace, detector: LineDetector) -> int:
+    """Every recorded frame, in order, through one detector (a stream: no reset between frames)."""
+    from services.monitor.recording import RecordingError, open_recording  # the recording's reader
+
+    if not args.json:
+        print(TABLE_HEADER)
+    try:
+        for frame in open_recording(args.mcap).camera_frames():
+            result = detector.process(frame.to_array(), frame.seq, frame.stamp_ns)
+            row = {**record(Path(f"{args.mcap}#{frame.seq}"), result), "frame_seq": frame.seq,
+                   "stamp_ns": frame.stamp_ns}
+            print(json.dumps(row) if args.json else _table_row(row), flush=True)
+    except RecordingError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    return 0
 
 
 if __name__ == "__main__":
