@@ -15,9 +15,11 @@ Clocks (``clock``):
     realtime: paced to the wall clock. A frame is computed as soon as the previous one is out and published when the
         wall clock reaches its stamp; commands that arrive meanwhile act from that frame on. Failsafe: no cmd_vel for
         ``failsafe_s`` of wall time while following -> HOVER (logged once), back to FOLLOW when commands return.
-    lockstep: after publishing frame N, wait for the cmd_vel with frame_seq N, up to ``lockstep_timeout_s``; on
-        timeout keep the last command and count a late frame (logged at most once a second). The same failsafe
-        runs on sim time: no answered frame for ``failsafe_s`` of sim time -> HOVER.
+    lockstep: after publishing frame N, compute frame N+1 (physics with the last command, render) while the others
+        work on N, then wait for the cmd_vel with frame_seq N, up to ``lockstep_timeout_s``, before publishing N+1;
+        on timeout keep the last command and count a late frame (logged at most once a second). Either way the
+        answer to frame N acts from frame N+1 on, as in realtime. The same failsafe runs on sim time: no answered
+        frame for ``failsafe_s`` of sim time -> HOVER.
 
 Config keys (services/camera_sim/settings.py, defaults in default.yaml; env MAVLINE_CAMERA_SIM_<KEY>, CLI --key):
 world, clock, physics_hz, camera_hz, width, height, hfov_deg, pitch_deg, camera_drop_m, altitude_m, min_altitude_m,
@@ -233,15 +235,22 @@ class SimShell:
             self._summary()
 
     def run_lockstep(self) -> None:
+        """Publish frame N, compute frame N+1 while the detector works on N, then wait for N's answer.
+
+        The answer to frame N therefore acts from frame N+1's capture on: the same one-frame command latency as the
+        realtime clock (where frame N+1 is computed as soon as N is out), and the render overlaps the rest of the
+        loop instead of waiting for it.
+        """
         sim, s = self.sim, self.settings
         last_answer_s = sim.time_s
-        while self.node.running and not sim.flight_over:
-            frame = sim.advance_to_next_frame()
+        frame = sim.advance_to_next_frame()
+        while self.node.running:
             self.log_events()
             self.awaited_seq, self.answered = frame.seq, None
             self.publish(frame)
             if sim.flight_over:
                 break  # nothing left to command: no need to wait for an answer
+            next_frame = sim.advance_to_next_frame()  # with the last command: N's answer is not needed yet
             deadline = time.monotonic() + s.lockstep_timeout_s
             while self.node.running and self.answered is None:
                 remaining = deadline - time.monotonic()
@@ -260,6 +269,7 @@ class SimShell:
                 if sim.phase == FlightPhase.FOLLOW and sim.time_s - last_answer_s > s.failsafe_s:
                     self._set_failsafe(True, f"no answered frame for {s.failsafe_s:g} s of sim time")
             self._summary()
+            frame = next_frame
         self.awaited_seq = None
 
     def run_after_flight(self) -> None:

@@ -132,7 +132,7 @@ def test_lockstep_advances_only_as_frames_are_answered(navigator: Navigator, cap
             assert state.position[0] > 0.3, f"flew forward while following: {state.position}"
             navigator.node.publisher(topics.REQUEST).put(FlightRequest(0, state.stamp_ns, Request.LAND, "test"))
             land_after = seq
-            time.sleep(0.1)  # the request is handled before the answer: both act from this frame on
+            time.sleep(0.1)  # the request is handled before the answer: both act from the next frame on
         vx = 0.4 if state.phase == Phase.FOLLOW else 0.0
         navigator.answer(seq, vx=vx)
         commands[seq] = VelocitySetpoint(vx_mps=vx)
@@ -151,14 +151,17 @@ def test_lockstep_advances_only_as_frames_are_answered(navigator: Navigator, cap
     assert len(after) >= 4 and all(s.phase == Phase.LANDED for s in after)
     assert [s.seq for s in after] == list(range(after[0].seq, after[0].seq + len(after))), "state seq keeps counting"
 
-    # The same commands at the same frames, in the core alone, give the same flight bit for bit.
+    # The same commands at the same frames, in the core alone, give the same flight bit for bit. The answer to
+    # frame N acts from frame N+1 on (the simulator computes N+1 while N is being answered).
     replay = Simulation(load_track(LOCKSTEP.world), LOCKSTEP)
-    frame = replay.advance_to_next_frame()
+    replay.advance_to_next_frame()
     by_seq = {s.seq: s for s in navigator.states if s.seq <= image.seq}
     for seq in range(image.seq):
+        frame = replay.advance_to_next_frame()  # frame seq + 1
         if seq == land_after:
             replay.request_land("test")
-        frame = replay.advance_to_next_frame(commands.get(seq))  # a late frame keeps the last command
+        if seq in commands:  # a late frame keeps the last command
+            replay.set_command(commands[seq])
         wire = by_seq[frame.seq]
         assert (wire.position, wire.velocity, wire.rpy, wire.phase.value) == (
             frame.state.position, frame.state.velocity, frame.state.rpy, frame.state.phase.value), f"frame {seq + 1}"
