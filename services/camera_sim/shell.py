@@ -51,6 +51,7 @@ PARTNERS = ("detector", "navigator")  # services the flight needs before it take
 LATE_LOG_INTERVAL_S = 1.0
 BEHIND_SLACK_S = 0.1  # realtime: further behind the wall clock than this, stop trying to catch up
 SUMMARY_INTERVAL_S = 10.0
+STARTUP_SETTLE_S = 0.3  # after the partners' tokens appear, before frame 0
 
 
 def to_setpoint(command: VelocityCommand) -> VelocitySetpoint:
@@ -139,6 +140,10 @@ class SimShell:
         deadline = time.monotonic() + self.settings.wait_for_services_s
         while self.node.running and time.monotonic() < deadline:
             if all(p in self.present for p in PARTNERS) and self.image_pub.has_subscribers:
+                # A service declares its token before its subscribers, and those declarations may still be on
+                # their way: without this pause frame 0 was seen lost (a 1 s lockstep timeout, and a detector that
+                # starts from frame 1, so a different run).
+                self.drain_until(time.monotonic() + STARTUP_SETTLE_S)
                 log.info("detector and navigator are up: taking off")
                 return
             received = self.node.inbox.get(timeout_s=0.05)
