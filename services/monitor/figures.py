@@ -75,8 +75,8 @@ def _shade_phases(ax: Axes, times_s: np.ndarray, phases: np.ndarray, labelled: b
         if i == len(phases) or phases[i] != phases[start]:
             phase = str(phases[start])
             colour = PHASE_COLOURS.get(phase)
-            if colour is not None:
-                end = times_s[i] if i < len(times_s) else times_s[-1]
+            end = times_s[i] if i < len(times_s) else times_s[-1]
+            if colour is not None and end > times_s[start]:  # a phase of one sample (the final LANDED) has no span
                 ax.axvspan(times_s[start], end, color=colour, lw=0,
                            label=None if phase in shown or not labelled else phase, zorder=0)
                 shown.add(phase)

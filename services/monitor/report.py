@@ -80,7 +80,8 @@ def format_value(value: Any) -> str:
     if isinstance(value, float):
         if not math.isfinite(value):
             return str(value)
-        return f"{value:.1f}" if abs(value) >= 1000 else f"{value:.4g}"
+        # Four significant digits, trailing zeros kept (1.000 m, not 1 m); the exact value is in data-value.
+        return f"{value:.1f}" if abs(value) >= 1000 else f"{value:#.4g}"
     if isinstance(value, dict) and not value:
         return "none"
     if isinstance(value, list):
@@ -108,8 +109,17 @@ def _metrics_rows(metrics: dict[str, Any]) -> str:
 # Configuration and versions
 
 
+def format_setting(value: Any) -> str:
+    """A setting as it was given (floats in full: 0.2, not 0.2000)."""
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, list):
+        return ", ".join(map(format_setting, value)) if value else "none"
+    return format_value(value)
+
+
 def _settings_table(title: str, settings: dict[str, Any]) -> str:
-    rows = "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(format_value(v))}</td></tr>"
+    rows = "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(format_setting(v))}</td></tr>"
                    for k, v in settings.items())
     return f"<h3>{html.escape(title)}</h3><table class=\"settings\">{rows}</table>"
 
@@ -166,13 +176,14 @@ def _versions(data: RunData) -> str:
 
 
 STYLE = """
-body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; padding: 0 1em; }
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1400px; color: #222; padding: 0 1em; }
 h1 { margin-bottom: 0.2em; } .verdict { font-size: 1.1em; padding: 0.4em 0.8em; border-radius: 4px; }
 .ok { background: #e3f3e0; } .bad { background: #f8e0dc; }
 table { border-collapse: collapse; margin: 0.5em 0 1.5em; font-size: 0.9em; }
 th, td { border-bottom: 1px solid #ddd; padding: 0.2em 0.8em; text-align: left; vertical-align: top; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; }
-figure { margin: 1.5em 0; } figure img { max-width: 100%; border: 1px solid #eee; }
+.figures { display: grid; grid-template-columns: repeat(auto-fit, minmax(560px, 1fr)); gap: 0 1.5em; }
+figure { margin: 1em 0; } figure img { width: 100%; border: 1px solid #eee; }
 figcaption { color: #555; font-size: 0.9em; } .note { color: #666; } nav a { margin-right: 1em; }
 """
 
@@ -211,8 +222,12 @@ def render_html(data: RunData, figures: Sequence[tuple[str, str, str, bytes]], b
 <body>
 <h1>{html.escape(title)}</h1>
 {_verdict(m)}
-<nav><a href="#metrics">Metrics</a><a href="#figures">Figures</a><a href="#configuration">Configuration</a>
+<nav><a href="#figures">Figures</a><a href="#metrics">Metrics</a><a href="#configuration">Configuration</a>
 <a href="#versions">Versions</a></nav>
+<h2 id="figures">Figures</h2>
+<div class="figures">
+{figure_html}
+</div>
 <h2 id="metrics">Metrics</h2>
 <p class="note">Every value of metrics.json (definitions: docs/monitor.md). Cross-track error and altitude count the
 FOLLOW phase only; rates are per second of wall time unless named sim.</p>
@@ -220,8 +235,6 @@ FOLLOW phase only; rates are per second of wall time unless named sim.</p>
 <tr><th>metric</th><th>value</th><th>unit</th></tr>
 {_metrics_rows(m)}
 </table>
-<h2 id="figures">Figures</h2>
-{figure_html}
 <h2 id="configuration">Configuration</h2>
 {_configuration(data)}
 <h2 id="versions">Versions</h2>
