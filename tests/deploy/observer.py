@@ -1,15 +1,20 @@
-"""A passive Zenoh peer that times the flight from outside: when each camera frame and each command arrived.
+"""A passive Zenoh peer that times the flight from outside: when each frame and each command arrived.
 
 Run by the deployment tests inside the stack's network namespace (``ip netns exec``), next to the services::
 
     python tests/deploy/observer.py --connect tcp/127.0.0.1:7447 --out observation.json
 
-It writes ``observation.json`` once the vehicle has landed or crashed (or on SIGTERM):
-``frames`` [[seq, t], ...] for every camera frame, ``commands`` [[frame_seq, t], ...] for the first cmd_vel answering
-each frame, ``phases`` [[phase, t], ...] for every phase change, with t in seconds of this process's monotonic clock
-taken in the Zenoh callback, i.e. at arrival. The frame -> command latency of frame N is then the arrival of the first
-command with frame_seq N minus the arrival of frame N: both cross the same kind of link to this peer, so what is left
-is the detector's and navigator's work plus the links between them.
+Every message derived from a camera frame carries the frame's capture stamp (sim time), down to the navigator's
+cmd_vel, and camera_sim publishes a VehicleState with the same stamp right after each frame. The frame -> command
+latency of a frame is the arrival of its first cmd_vel minus the first sign here that the frame exists: the arrival
+of the frame itself or of its state, whichever came first. Either alone can come late by as much as the latency: a
+230 KB frame waits behind other traffic on this peer's link, and the state is put only once the frame's put has
+returned (seen here under load: 5 to 12 ms late, once 127 ms).
+
+It writes ``observation.json`` a second after the vehicle has landed or crashed (or on SIGTERM):
+``frames`` [[stamp_ns, t], ...] one per frame, ``states`` [[stamp_ns, t], ...], ``commands`` [[stamp_ns, t], ...]
+the first cmd_vel answering each frame, ``phases`` [[phase, t], ...] every phase change; t is in seconds of this
+process's monotonic clock, taken first thing in the Zenoh callback.
 """
 
 from __future__ import annotations
@@ -23,13 +28,26 @@ import threading
 import time
 from pathlib import Path
 
+import msgpack
 import zenoh
 
 from common import config, topics
-from common.messages import CameraImage, MessageError, Phase, VehicleState, VelocityCommand
+from common.messages import MessageError, Phase, VehicleState, VelocityCommand
 
 END_PHASES = (Phase.LANDED, Phase.CRASHED)
-LINGER_S = 1.0  # after the end phase, so the last commands are in
+LINGER_S = 1.0  # after the end phase, so that the last commands are in
+
+
+def frame_stamp_of(payload: bytes) -> int:
+    """The ``stamp_ns`` of an encoded CameraImage, read from its first fields (``v``, ``seq``, ``stamp_ns``):
+    decoding the whole 230 KB frame in the callback would hold the GIL and delay the other callbacks' stamps."""
+    unpacker = msgpack.Unpacker(raw=False)
+    unpacker.feed(payload[:64])
+    for _ in range(unpacker.read_map_header()):
+        key, value = unpacker.unpack(), unpacker.unpack()
+        if key == "stamp_ns":
+            return int(value)
+    raise MessageError("CameraImage: no stamp_ns among the first fields")
 
 
 def main() -> int:
@@ -41,53 +59,64 @@ def main() -> int:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--max-wall-s", type=float, default=600.0)
     args = parser.parse_args()
+    # Hand the GIL over quickly (default 5 ms), so that a callback waiting for it does not stamp its sample late.
+    sys.setswitchinterval(0.0002)
 
-    arrivals: collections.deque[tuple[str, float, bytes]] = collections.deque()
-    wake = threading.Event()
+    # Filled in the Zenoh callbacks, where the arrival is stamped; decoding these small messages there is plain
+    # Python, no Zenoh call.
+    frames: list[tuple[int, float]] = []
+    states: list[tuple[int, float]] = []
+    commands: dict[int, float] = {}
+    phases: list[tuple[str, float]] = []
+    invalid: collections.Counter[str] = collections.Counter()
+    ended = threading.Event()
 
-    def on(name: str):
-        def callback(sample: zenoh.Sample) -> None:
-            arrivals.append((name, time.monotonic(), sample.payload.to_bytes()))
-            wake.set()
-        return callback
+    def on_state(sample: zenoh.Sample) -> None:
+        arrived = time.monotonic()
+        try:
+            state = VehicleState.decode(sample.payload.to_bytes())
+        except MessageError:
+            invalid["state"] += 1
+            return
+        states.append((state.stamp_ns, arrived))
+        if not phases or phases[-1][0] != state.phase:
+            phases.append((str(state.phase), arrived))
+            if state.phase in END_PHASES:
+                ended.set()
+
+    def on_frame(sample: zenoh.Sample) -> None:
+        arrived = time.monotonic()
+        try:
+            frames.append((frame_stamp_of(sample.payload.to_bytes()), arrived))
+        except (MessageError, ValueError, msgpack.UnpackException):
+            invalid["camera"] += 1
+
+    def on_command(sample: zenoh.Sample) -> None:
+        arrived = time.monotonic()
+        try:
+            commands.setdefault(VelocityCommand.decode(sample.payload.to_bytes()).stamp_ns, arrived)
+        except MessageError:
+            invalid["cmd_vel"] += 1
 
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     settings = config.ZenohSettings(connect=tuple(args.connect), listen=tuple(args.listen or ()),
                                     config_file=args.zenoh_config)
-    frames: list[tuple[int, float]] = []
-    commands: dict[int, float] = {}
-    phases: list[tuple[str, float]] = []
-    ended_at: float | None = None
     started = time.monotonic()
     with zenoh.open(config.build_zenoh_config(settings)) as session:
-        subscribers = [session.declare_subscriber(topic.key(args.id), on(topic.name))
-                       for topic in (topics.CAMERA_IMAGE, topics.CMD_VEL, topics.STATE)]
-        while not stop.is_set():
-            wake.wait(0.2)
-            wake.clear()
-            while arrivals:
-                name, arrived, payload = arrivals.popleft()
-                try:
-                    if name == topics.CAMERA_IMAGE.name:
-                        frames.append((CameraImage.decode(payload).seq, arrived))
-                    elif name == topics.CMD_VEL.name:
-                        commands.setdefault(VelocityCommand.decode(payload).frame_seq, arrived)
-                    else:
-                        phase = VehicleState.decode(payload).phase
-                        if not phases or phases[-1][0] != phase:
-                            phases.append((str(phase), arrived))
-                            if phase in END_PHASES and ended_at is None:
-                                ended_at = arrived
-                except MessageError as exc:
-                    print(f"observer: invalid {name}: {exc}", file=sys.stderr)
-            now = time.monotonic()
-            if (ended_at is not None and now - ended_at > LINGER_S) or now - started > args.max_wall_s:
+        subscribers = [session.declare_subscriber(topics.CAMERA_IMAGE.key(args.id), on_frame),
+                       session.declare_subscriber(topics.STATE.key(args.id), on_state),
+                       session.declare_subscriber(topics.CMD_VEL.key(args.id), on_command)]
+        while not stop.is_set() and time.monotonic() - started < args.max_wall_s:
+            if ended.wait(0.2):
+                time.sleep(LINGER_S)
                 break
         for subscriber in subscribers:
             subscriber.undeclare()
-    args.out.write_text(json.dumps({"frames": frames, "commands": sorted(commands.items()), "phases": phases}))
+    if invalid:
+        print(f"observer: invalid messages: {dict(invalid)}", file=sys.stderr)
+    args.out.write_text(json.dumps({"frames": frames, "states": states, "commands": sorted(commands.items()), "phases": phases}))
     return 0
 
 

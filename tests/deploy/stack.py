@@ -222,8 +222,8 @@ class ComposeStack:
         for endpoint in listen:
             argv += ["--listen", endpoint]
         log_path = self.tmp_path / "logs" / "zenoh.log"
-        process = subprocess.Popen(self.netns.container_argv(argv), cwd=REPO, env=clean_env(), stdout=log_path.open("wb"),
-                                   stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        process = subprocess.Popen(self.netns.container_argv(argv), cwd=REPO, env=clean_env(),
+                                   stdout=log_path.open("wb"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         self.started["zenoh"] = Started("zenoh", self.netns, process, log_path)
         return self.started["zenoh"]
 
@@ -324,12 +324,14 @@ def tcp_sockets(netns: NetNamespace, pid: int, state: str) -> list[tuple[str, st
 
 @contextlib.contextmanager
 def observer(netns: NetNamespace, tmp_path: Path, connect: str) -> Iterator[subprocess.Popen[bytes]]:
-    """tests/deploy/observer.py as one more peer on the stack's network, timing frames and commands; stopped (it
+    """tests/deploy/observer.py as one more peer on the stack's network, timing states and commands; stopped (it
     then writes what it has) when the context ends, whatever happened."""
     argv = [sys.executable, str(REPO / "tests" / "deploy" / "observer.py"), "--connect", connect,
-            "--zenoh-config", str(REPO / "config" / "zenoh" / "peer.json5"), "--out", str(tmp_path / "observation.json")]
-    process = subprocess.Popen(netns.argv(argv), cwd=REPO, env=clean_env(), stdout=(tmp_path / "observer.log").open("wb"),
-                               stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+            "--zenoh-config", str(REPO / "config" / "zenoh" / "peer.json5"),
+            "--out", str(tmp_path / "observation.json")]
+    process = subprocess.Popen(netns.argv(argv), cwd=REPO, env=clean_env(),
+                               stdout=(tmp_path / "observer.log").open("wb"), stderr=subprocess.STDOUT,
+                               stdin=subprocess.DEVNULL)
     try:
         yield process
     finally:
@@ -369,25 +371,31 @@ class FlightTiming:
     frames: int
     answered: int
     fps: float
+    latency_min_ms: float  # below zero would mean the observer's stamps are off by more than the latency
 
     def summary(self) -> str:
-        return (f"frame->command latency median {self.latency_median_ms:.1f} ms, p99 {self.latency_p99_ms:.1f} ms "
-                f"({self.answered}/{self.frames} frames answered); {self.fps:.1f} frames/s")
+        return (f"frame->command latency median {self.latency_median_ms:.1f} ms, p99 {self.latency_p99_ms:.1f} ms, "
+                f"min {self.latency_min_ms:.1f} ms ({self.answered}/{self.frames} frames answered); "
+                f"{self.fps:.1f} frames/s")
 
 
 def flight_timing(observation_file: Path) -> FlightTiming:
+    """Latency and frame rate over the follow phase, from what tests/deploy/observer.py recorded."""
     observation = json.loads(observation_file.read_text())
     phases = observation["phases"]
     follow_start = next(t for phase, t in phases if phase == "follow")
     follow_end = next((t for phase, t in phases if t > follow_start and phase in ("landing", "landed", "crashed")),
                       float("inf"))
-    frames = [(seq, t) for seq, t in observation["frames"] if follow_start <= t <= follow_end]
+    first_seen: dict[int, float] = {}  # stamp -> first arrival of the frame or of its state
+    for stamp, t in (*observation["frames"], *observation["states"]):
+        first_seen[stamp] = min(t, first_seen.get(stamp, t))
+    frames = sorted((t, stamp) for stamp, t in first_seen.items() if follow_start <= t <= follow_end)
     commands = dict(observation["commands"])
-    latencies_ms = [1000.0 * (commands[seq] - t) for seq, t in frames if seq in commands and commands[seq] >= t]
+    latencies_ms = sorted(1000.0 * (commands[stamp] - t) for t, stamp in frames if stamp in commands)
     if len(frames) < 2 or not latencies_ms:
         raise AssertionError(f"too little to time: {len(frames)} frames, {len(latencies_ms)} answered")
-    latencies_ms.sort()
     p99_index = min(len(latencies_ms) - 1, int(round(0.99 * (len(latencies_ms) - 1))))
-    duration_s = frames[-1][1] - frames[0][1]
+    duration_s = frames[-1][0] - frames[0][0]
     return FlightTiming(latency_median_ms=statistics.median(latencies_ms), latency_p99_ms=latencies_ms[p99_index],
-                        frames=len(frames), answered=len(latencies_ms), fps=(len(frames) - 1) / duration_s)
+                        frames=len(frames), answered=len(latencies_ms), fps=(len(frames) - 1) / duration_s,
+                        latency_min_ms=latencies_ms[0])

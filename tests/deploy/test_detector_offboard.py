@@ -79,7 +79,7 @@ def test_a_flight_completes_with_the_detector_in_another_namespace_behind_the_ro
 
     # The frames really crossed the link (no shared memory between the two "hosts"): at least one 320x240 BGR
     # frame's worth of bytes per frame of the flight.
-    frames_sent = len(json.loads((tmp_path / "observation.json").read_text())["frames"])
+    frames_sent = len(json.loads((tmp_path / "observation.json").read_text())["frames"])  # as seen by the observer
     assert ground_received_b >= frames_sent * FRAME_BYTES, (ground_received_b, frames_sent)
 
     timing = flight_timing(tmp_path / "observation.json")
