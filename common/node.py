@@ -57,11 +57,13 @@ def setup_logging(level: str, service: str) -> None:
 
 @dataclass
 class Received:
-    """One sample taken from the inbox: which subscription it came from, its key and its payload."""
+    """One sample taken from the inbox: which subscription it came from, its key, its payload, and when it arrived
+    (``time.monotonic_ns()`` taken in the Zenoh callback, so a backlog in the main loop does not hide latency)."""
 
     name: str
     key: str
     payload: bytes
+    arrived_ns: int
 
 
 class Inbox:
@@ -71,18 +73,20 @@ class Inbox:
     like ``zenoh.handlers.RingChannel(1)``, so a slow consumer never works through a backlog of camera frames.
     """
 
-    def __init__(self, fifo_limit: int = 1000) -> None:
+    def __init__(self, fifo_limit: int = 1000, before_first_get: Callable[[], None] | None = None) -> None:
         self._cond = threading.Condition()
-        self._fifo: collections.deque[tuple[str, Any]] = collections.deque(maxlen=fifo_limit)
-        self._latest: dict[str, Any] = {}
+        self._fifo: collections.deque[tuple[str, Any, int]] = collections.deque(maxlen=fifo_limit)
+        self._latest: dict[str, tuple[Any, int]] = {}
         self._closed = False
+        self._before_first_get = before_first_get
 
     def put(self, name: str, sample: Any, latest_only: bool) -> None:
+        arrived_ns = time.monotonic_ns()
         with self._cond:
             if latest_only:
-                self._latest[name] = sample
+                self._latest[name] = (sample, arrived_ns)
             else:
-                self._fifo.append((name, sample))
+                self._fifo.append((name, sample, arrived_ns))
             self._cond.notify()
 
     def close(self) -> None:
@@ -92,6 +96,9 @@ class Inbox:
 
     def get(self, timeout_s: float | None = None) -> Received | None:
         """The next sample (queued ones first, then the newest of each latest-only stream), or None on timeout."""
+        if self._before_first_get is not None:
+            hook, self._before_first_get = self._before_first_get, None
+            hook()
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         with self._cond:
             while not self._fifo and not self._latest and not self._closed:
@@ -100,13 +107,13 @@ class Inbox:
                     return None
                 self._cond.wait(remaining)
             if self._fifo:
-                name, sample = self._fifo.popleft()
+                name, sample, arrived_ns = self._fifo.popleft()
             elif self._latest:
                 name = next(iter(self._latest))
-                sample = self._latest.pop(name)
+                sample, arrived_ns = self._latest.pop(name)
             else:
                 return None
-        return Received(name, str(sample.key_expr), sample.payload.to_bytes())
+        return Received(name, str(sample.key_expr), sample.payload.to_bytes(), arrived_ns)
 
 
 class Publisher:
@@ -153,13 +160,16 @@ class InvalidCounter:
 class Node:
     """A service's connection to the mavline network (use as a context manager)."""
 
-    def __init__(self, service: str, common: config.CommonSettings) -> None:
+    def __init__(self, service: str, common: config.CommonSettings, announce_on_enter: bool = True) -> None:
         if service not in topics.SERVICES:
             raise ValueError(f"unknown service {service!r}")
         self.service = service
         self.vehicle_id = common.vehicle_id
         self.common = common
-        self.inbox = Inbox()
+        # A service started by service_main raises its liveliness token when it first waits for input, i.e. after
+        # it has declared its subscribers: a partner that starts publishing when it sees the token loses nothing.
+        self._announce_on_enter = announce_on_enter
+        self.inbox = Inbox(before_first_get=self.announce)
         self.invalid = InvalidCounter()
         self.session: zenoh.Session | None = None
         self._stop = threading.Event()
@@ -173,7 +183,8 @@ class Node:
             self.session = zenoh.open(zenoh_config)
         except zenoh.ZError as exc:
             raise config.ConfigError(f"cannot open the Zenoh session: {exc}") from None
-        self._token = self.session.liveliness().declare_token(topics.alive_key(self.vehicle_id, self.service))
+        if self._announce_on_enter:
+            self.announce()
         log.info("joined Zenoh as %s (zid %s), vehicle %s", self.common.zenoh.mode, self.session.info.zid(),
                  self.vehicle_id)
         return self
@@ -192,6 +203,11 @@ class Node:
             self.session.close()
             self.session = None
         log.info("stopped")
+
+    def announce(self) -> None:
+        """Declare this service's liveliness token (once); called on the first ``inbox.get`` unless called before."""
+        if self._token is None and self.session is not None:
+            self._token = self.session.liveliness().declare_token(topics.alive_key(self.vehicle_id, self.service))
 
     @property
     def running(self) -> bool:
@@ -276,7 +292,7 @@ def service_main(
     log.info("settings: %s", config.describe(settings))
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
-        with Node(service, common) as node:
+        with Node(service, common, announce_on_enter=False) as node:
             try:
                 return run(node, settings) or 0
             except KeyboardInterrupt:

@@ -328,7 +328,7 @@ def run(node: Node, settings: MonitorSettings) -> int:
             received = node.inbox.get(timeout_s=max(0.0, (wake_ns - time.monotonic_ns()) / NS_PER_S))
             now_ns = time.monotonic_ns()
             if received is not None:
-                loop.on_received(received, now_ns)
+                loop.on_received(received, received.arrived_ns)  # stamped in the callback: backlog-proof
             if now_ns >= next_tick_ns:
                 loop.tick(now_ns)
                 next_tick_ns += TICK_NS

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -14,7 +13,6 @@ from services.camera_sim.settings import SimSettings
 
 ALTITUDE_M = 1.0
 MAX_ROW_ERR_PX = 2.0
-RENDER_BUDGET_MS = 50.0  # about 15 ms measured here; the bound only catches gross regressions (shadows, big images)
 
 
 def render_at(sim, x: float, y: float, yaw_rad: float = 0.0, roll_rad: float = 0.0) -> np.ndarray:
@@ -96,16 +94,8 @@ def test_camera_yaws_and_rolls_with_the_body() -> None:
     sim.close()
 
 
-def test_render_cost_and_other_sizes() -> None:
-    sim = make_sim("env1")
-    render_at(sim, 0.0, 0.0)
-    times = []
-    for _ in range(5):
-        t0 = time.perf_counter()
-        sim.render()
-        times.append((time.perf_counter() - t0) * 1e3)
-    assert np.median(times) < RENDER_BUDGET_MS, f"render {np.median(times):.1f} ms per 320x240 frame"
-    sim.close()
+def test_other_image_sizes_keep_the_view() -> None:
+    # Render cost is measured by the benchmarks, not asserted here: these machines are shared and noisy.
     small = make_sim("env1", width=160, height=120)
     image = render_at(small, 0.0, 0.0)
     assert image.shape == (120, 160, 3)
