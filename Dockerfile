@@ -9,8 +9,8 @@ WORKDIR /src
 # The dependencies first, read from pyproject.toml, so that this (large: pybullet, OpenCV) layer is rebuilt only
 # when pyproject.toml changes, not on every code change.
 COPY pyproject.toml ./
-RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" \
-        > requirements.txt \
+RUN python -c "import tomllib; deps = tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']; \
+print('\n'.join(deps))" > requirements.txt \
     && /opt/mavline/bin/pip install -r requirements.txt
 # Then the project itself, as a regular (not editable) install: the image needs no source tree.
 COPY README.md ./

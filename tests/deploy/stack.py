@@ -49,8 +49,9 @@ FLIGHT_TIMEOUT_S = 180.0  # wall seconds for the monitor to end a test flight; t
 
 def netns_unavailable_reason() -> str | None:
     """Why network namespaces cannot be made here, or None if they can (tried, not guessed)."""
-    if shutil.which("ip") is None:
-        return "the 'ip' command (iproute2) is not installed"
+    for command, package in (("ip", "iproute2"), ("ss", "iproute2"), ("unshare", "util-linux")):
+        if shutil.which(command) is None:
+            return f"the '{command}' command ({package}) is not installed"
     if os.geteuid() != 0:
         return "network namespaces need root (CI runs as root)"
     probe = f"mlprobe{os.getpid()}"
