@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import socket
 import subprocess
 import threading
@@ -81,6 +82,17 @@ def test_it_routes_camera_sized_samples_between_two_clients_and_stops_on_sigterm
     log_text = (tmp_path / "router.log").read_text()
     assert f"listening on {endpoint}" in log_text
     assert "stopped" in log_text
+
+
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM])
+def test_a_stop_signal_as_soon_as_it_listens_is_still_a_clean_exit_0(tmp_path: Path, stop_signal: int) -> None:
+    # The port opens inside zenoh.open(), before the session exists: a signal then must not kill it half-open.
+    port = free_port()
+    with running(mavline_argv("router", "--listen", f"tcp/127.0.0.1:{port}"), tmp_path / "router.log") as proc:
+        assert wait_until(lambda: port_open(port) or proc.poll() is not None, 20.0)
+        proc.send_signal(stop_signal)
+        assert proc.wait(15) == 0, (tmp_path / "router.log").read_text()
+    assert "stopped" in (tmp_path / "router.log").read_text()
 
 
 def test_a_port_in_use_is_one_line_and_exit_code_2() -> None:
