@@ -22,7 +22,7 @@ MAVLINE_SERVICES = ("camera_sim", "detector", "navigator", "monitor")
 
 # $$ (an escaped dollar), ${NAME}, ${NAME:-default} (default when unset or empty), ${NAME-default} (when unset).
 _REFERENCE = re.compile(r"\$\$|\$\{(?P<name>[A-Za-z_][A-Za-z0-9_]*)(?:(?P<op>:-|-)(?P<default>[^}]*))?\}")
-_BARE_REFERENCE = re.compile(r"\$(?!\{|\$)[A-Za-z_]")  # $NAME without braces: compose reads it, we do not use it
+_BARE_REFERENCE = re.compile(r"\$[A-Za-z_]")  # $NAME without braces: compose reads it; compose.yaml does not use it
 
 
 class ComposeError(Exception):
@@ -30,7 +30,7 @@ class ComposeError(Exception):
 
 
 def interpolate_text(text: str, env: Mapping[str, str]) -> str:
-    if _BARE_REFERENCE.search(text):
+    if _BARE_REFERENCE.search(text.replace("$$", "")):
         raise ComposeError(f"{text!r}: write variables as ${{NAME}} in compose.yaml")
 
     def replace(match: re.Match[str]) -> str:
