@@ -18,7 +18,6 @@ Zenoh calls our subscriber callbacks on its own threads. Those callbacks only st
 
 from __future__ import annotations
 
-import argparse
 import collections
 import logging
 import signal
@@ -33,6 +32,7 @@ from typing import Any, TypeVar
 import zenoh
 
 from common import config, topics
+from common.freshness import Presence, PresenceChange, SequenceGuard
 from common.messages import ENCODING, Message, MessageError
 from common.topics import Topic
 
@@ -42,6 +42,8 @@ Settings = TypeVar("Settings")
 M = TypeVar("M", bound=Message)
 
 INVALID_LOG_INTERVAL_S = 1.0
+CONNECT_POLL_S = 0.05
+ALIVE = "alive"  # inbox name of the liveliness changes subscribed by watch_services()
 
 
 def setup_logging(level: str, service: str) -> None:
@@ -171,6 +173,8 @@ class Node:
         self._announce_on_enter = announce_on_enter
         self.inbox = Inbox(before_first_get=self.announce)
         self.invalid = InvalidCounter()
+        self.sequences = SequenceGuard()  # replayed or duplicated messages: see decode_new
+        self.presence = Presence(service)  # the other services, from their liveliness tokens
         self.session: zenoh.Session | None = None
         self._stop = threading.Event()
         self._subscribers: list[Any] = []
@@ -182,7 +186,13 @@ class Node:
         try:
             self.session = zenoh.open(zenoh_config)
         except zenoh.ZError as exc:
-            raise config.ConfigError(f"cannot open the Zenoh session: {exc}") from None
+            raise config.ConfigError(config.describe_open_error(exc, self.common.zenoh)) from None
+        try:
+            self._wait_for_connection()
+        except BaseException:  # __exit__ does not run when __enter__ raises
+            self.session.close()
+            self.session = None
+            raise
         if self._announce_on_enter:
             self.announce()
         log.info("joined Zenoh as %s (zid %s), vehicle %s", self.common.zenoh.mode, self.session.info.zid(),
@@ -202,7 +212,24 @@ class Node:
                 pass
             self.session.close()
             self.session = None
+        if self.invalid.counts:
+            log.info("invalid messages dropped, per topic: %s",
+                     ", ".join(f"{name} {count}" for name, count in sorted(self.invalid.counts.items())))
         log.info("stopped")
+
+    def _wait_for_connection(self) -> None:
+        """With connect endpoints, wait (bounded by ``connect_wait_s``) until some peer or router is connected."""
+        settings = self.common.zenoh
+        if not settings.connect or self.session is None:
+            return
+        deadline = None if settings.connect_wait_s <= 0 else time.monotonic() + settings.connect_wait_s
+        info = self.session.info
+        while not (list(info.peers_zid()) or list(info.routers_zid())):
+            if deadline is not None and time.monotonic() >= deadline:
+                raise config.ConfigError(
+                    f"cannot reach {', '.join(settings.connect)}: nothing answered within {settings.connect_wait_s:g} s"
+                    " (--connect-timeout S waits longer)")
+            time.sleep(CONNECT_POLL_S)
 
     def announce(self) -> None:
         """Declare this service's liveliness token (once); called on the first ``inbox.get`` unless called before."""
@@ -257,6 +284,29 @@ class Node:
             self.invalid.record(topic.name, exc)
             return None
 
+    def decode_new(self, topic: Topic, received: Received) -> Message | None:
+        """As :meth:`decode`, and None (counted and logged as invalid too) for a message whose ``seq`` is not above
+        the last one accepted on its topic: a replay or a duplicate (see ``common.freshness``)."""
+        message = self.decode(topic, received)
+        if message is None:
+            return None
+        reason = self.sequences.stale_reason(topic, getattr(message, "seq", 0))
+        if reason is not None:
+            self.invalid.record(topic.name, MessageError(f"{topic.message.__name__}: {reason}"))
+            return None
+        return message
+
+    def watch_services(self) -> str:
+        """Deliver the vehicle's liveliness changes into the inbox (name ``ALIVE``); see :meth:`presence_change`."""
+        return self.subscribe_liveliness(ALIVE, topics.alive_pattern(self.vehicle_id))
+
+    def presence_change(self, received: Received) -> PresenceChange | None:
+        """Feed a liveliness sample; a service that (re)appears has its streams accepted from seq 0 again."""
+        change = self.presence.update(received.key, received.payload == b"+")
+        if change is not None and change.up:
+            self.sequences.forget_publisher(change.service)
+        return change
+
 
 class _LivelinessSample:
     """Adapts a liveliness sample to the inbox: payload is b"+" when a token appears and b"-" when it goes."""
@@ -278,7 +328,7 @@ def service_main(
 
     Configuration errors print one line and return 2; Ctrl-C and SIGTERM stop the service cleanly (exit 0).
     """
-    parser = argparse.ArgumentParser(prog=f"mavline {service.replace('_', '-')}", description=description)
+    parser = config.CommandLineParser(prog=f"mavline {service.replace('_', '-')}", description=description)
     config.add_common_arguments(parser)
     config.add_settings_arguments(parser, settings_cls)
     args = parser.parse_args(argv)
