@@ -13,6 +13,8 @@ Connection settings are shared by every service and work the same way:
     --listen ENDPOINT ...    MAVLINE_ZENOH_LISTEN          endpoints to listen on, comma-separated in the variable
     --zenoh-config FILE      MAVLINE_ZENOH_CONFIG          a Zenoh JSON5 config file, applied before the above
     --multicast-scouting     MAVLINE_MULTICAST_SCOUTING=1  turn multicast scouting on (off by default)
+    --connect-timeout S      MAVLINE_ZENOH_CONNECT_TIMEOUT_S  with --connect: give up after S s without reaching
+                                                           anything (default 30; 0 = keep trying for ever)
     --log-level LEVEL        MAVLINE_LOG_LEVEL             DEBUG, INFO (default), WARNING, ERROR
 
 Bad values raise :class:`ConfigError` with a one-line message naming the setting; the service entry points turn it
@@ -40,6 +42,7 @@ from common import topics
 log = logging.getLogger(__name__)
 
 ZENOH_MODES = ("peer", "client", "router")
+DEFAULT_CONNECT_WAIT_S = 30.0
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
 _TRUE = {"1", "true", "yes", "on"}
 _FALSE = {"0", "false", "no", "off"}
@@ -60,11 +63,17 @@ class ZenohSettings:
     listen: tuple[str, ...] = ()
     config_file: str | None = None
     multicast_scouting: bool = False
-    connect_timeout_ms: int = -1  # client mode: -1 = keep trying until the router is up
+    # client mode: how long zenoh.open tries to reach the router (-1 = for ever); None = connect_wait_s
+    connect_timeout_ms: int | None = None
+    # With connect endpoints: how long a service waits for its first peer or router before it gives up with a
+    # one-line error (0 = for ever). Bounded, so a typo in --connect is an error rather than a silent service.
+    connect_wait_s: float = DEFAULT_CONNECT_WAIT_S
 
     def __post_init__(self) -> None:
         if self.mode not in ZENOH_MODES:
             raise ConfigError(f"zenoh mode {self.mode!r}: choose one of {', '.join(ZENOH_MODES)}")
+        if not 0.0 <= self.connect_wait_s < float("inf"):  # also refuses NaN
+            raise ConfigError(f"connect timeout {self.connect_wait_s}: expected seconds >= 0 (0 = wait for ever)")
         for endpoint in (*self.connect, *self.listen):
             if "/" not in endpoint:
                 raise ConfigError(f"zenoh endpoint {endpoint!r}: expected PROTO/ADDRESS, e.g. tcp/127.0.0.1:7447")
@@ -98,8 +107,31 @@ def build_zenoh_config(settings: ZenohSettings) -> "zenoh.Config":  # noqa: F821
     if not settings.config_file or settings.multicast_scouting:
         config.insert_json5("scouting/multicast/enabled", json.dumps(settings.multicast_scouting))
     if settings.mode == "client":
-        config.insert_json5("connect/timeout_ms", json.dumps(settings.connect_timeout_ms))
+        timeout_ms = settings.connect_timeout_ms
+        if timeout_ms is None:
+            timeout_ms = round(settings.connect_wait_s * 1000) if settings.connect_wait_s > 0 else -1
+        config.insert_json5("connect/timeout_ms", json.dumps(timeout_ms))
     return config
+
+
+def describe_open_error(exc: Exception, settings: ZenohSettings) -> str:
+    """One line for a failed ``zenoh.open``: a port in use, a router out of reach, else Zenoh's first line."""
+    text = str(exc)
+    if "Address already in use" in text or "os error 98" in text:
+        return f"cannot listen on {', '.join(settings.listen) or 'the configured endpoint'}: address already in use"
+    if "Unable to connect" in text:
+        return (f"cannot reach {', '.join(settings.connect) or 'the configured router'}: nothing answered within "
+                f"{settings.connect_wait_s:g} s")
+    first_line = text.splitlines()[0] if text else type(exc).__name__
+    # Zenoh appends " at /path/to/source.rs:LINE." to its messages: of no use to the reader.
+    return f"cannot open the Zenoh session: {first_line.split(' at /')[0]}"
+
+
+class CommandLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line on stderr and exit code 2 (no usage dump)."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (--help lists the options)\n")
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -115,6 +147,8 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--listen", action="append", metavar="ENDPOINT", help="endpoint to listen on (repeatable)")
     group.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 config file (env MAVLINE_ZENOH_CONFIG)")
     group.add_argument("--multicast-scouting", action="store_true", default=None, help="enable multicast scouting")
+    group.add_argument("--connect-timeout", metavar="S", help="with --connect: give up after S s without reaching "
+                       f"anything (env MAVLINE_ZENOH_CONNECT_TIMEOUT_S, default {DEFAULT_CONNECT_WAIT_S:g}; 0 = never)")
     group.add_argument("--log-level", type=str.upper, choices=LOG_LEVELS, help="log level (default INFO)")
 
 
@@ -156,6 +190,13 @@ def load_common(args: argparse.Namespace, env: Mapping[str, str] = os.environ) -
         config_file=pick(getattr(args, "zenoh_config", None), "MAVLINE_ZENOH_CONFIG", None),
         multicast_scouting=scouting,
     )
+    connect_wait = pick(getattr(args, "connect_timeout", None), "MAVLINE_ZENOH_CONNECT_TIMEOUT_S",
+                        DEFAULT_CONNECT_WAIT_S)
+    try:
+        connect_wait_s = float(connect_wait)
+    except (TypeError, ValueError):
+        raise ConfigError(f"connect timeout {connect_wait!r}: expected seconds >= 0 (0 = wait for ever)") from None
+    zenoh_settings = dataclasses.replace(zenoh_settings, connect_wait_s=connect_wait_s)
     log_level = str(pick(getattr(args, "log_level", None), "MAVLINE_LOG_LEVEL", "INFO")).upper()
     if log_level not in LOG_LEVELS:
         raise ConfigError(f"log level {log_level!r}: choose one of {', '.join(LOG_LEVELS)}")

@@ -126,3 +126,42 @@ def test_zenoh_config_builds() -> None:
     settings = config.ZenohSettings(mode="client", connect=("tcp/127.0.0.1:7447",))
     text = str(config.build_zenoh_config(settings))
     assert "tcp/127.0.0.1:7447" in text
+
+
+def test_connect_timeout_from_cli_or_environment() -> None:
+    assert config.load_common(parse([]), {}).zenoh.connect_wait_s == config.DEFAULT_CONNECT_WAIT_S
+    assert config.load_common(parse([]), {"MAVLINE_ZENOH_CONNECT_TIMEOUT_S": "4"}).zenoh.connect_wait_s == 4.0
+    assert config.load_common(parse(["--connect-timeout", "0"]), {}).zenoh.connect_wait_s == 0.0
+    for bad in ("-1", "soon", "nan"):
+        with pytest.raises(config.ConfigError, match="connect timeout"):
+            config.load_common(parse(["--connect-timeout", bad]), {})
+
+
+def test_client_mode_tries_the_router_for_the_connect_timeout() -> None:
+    bounded = config.ZenohSettings(mode="client", connect=("tcp/127.0.0.1:7447",), connect_wait_s=4.0)
+    assert '"timeout_ms":4000' in str(config.build_zenoh_config(bounded)).replace(" ", "")
+    forever = config.ZenohSettings(mode="client", connect=("tcp/127.0.0.1:7447",), connect_wait_s=0.0)
+    assert '"timeout_ms":-1' in str(config.build_zenoh_config(forever)).replace(" ", "")
+
+
+def test_open_errors_are_one_readable_line() -> None:
+    settings = config.ZenohSettings(connect=("tcp/127.0.0.1:1",), listen=("tcp/127.0.0.1:7447",), connect_wait_s=3)
+    in_use = Exception("Can not create a new TCP listener bound to tcp/127.0.0.1:7447: [127.0.0.1:7447: Address "
+                       "already in use (os error 98) at /root/.cargo/x.rs:61.] at /root/.cargo/y.rs:338.")
+    assert config.describe_open_error(in_use, settings) == (
+        "cannot listen on tcp/127.0.0.1:7447: address already in use")
+    unreachable = Exception("Unable to connect to any of [Single(tcp/127.0.0.1:1)]. Timeout! at /root/z.rs:388.")
+    assert config.describe_open_error(unreachable, settings) == (
+        "cannot reach tcp/127.0.0.1:1: nothing answered within 3 s")
+    other = Exception("Something odd at /root/.cargo/w.rs:1.\nsecond line")
+    assert config.describe_open_error(other, settings) == "cannot open the Zenoh session: Something odd"
+
+
+def test_command_line_errors_are_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    parser = config.CommandLineParser(prog="mavline thing")
+    parser.add_argument("--rate", type=float)
+    with pytest.raises(SystemExit) as stopped:
+        parser.parse_args(["--bogus"])
+    assert stopped.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["mavline thing: error: unrecognized arguments: --bogus (--help lists the options)"]
