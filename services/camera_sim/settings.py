@@ -41,7 +41,8 @@ class SimSettings:
     drag_n_per_mps: float = field(default=0.25, metadata={"help": "linear drag force per m/s of velocity, N s/m"})
     crash_speed_mps: float = field(default=1.0, metadata={"help": "touching the floor faster than this is a crash"})
     lockstep_timeout_s: float = field(default=1.0, metadata={"help": "lockstep: wall time to wait for a frame's cmd"})
-    failsafe_s: float = field(default=0.5, metadata={"help": "no cmd_vel for this long while following -> hover"})
+    failsafe_s: float = field(default=0.5, metadata={
+        "help": "realtime: no cmd_vel for this long (wall s) while following -> hover"})
     max_flight_s: float | None = field(default=None, metadata={"help": "sim time after which it lands; none = no limit"})
     wait_for_services_s: float = field(default=10.0, metadata={"help": "wall time to wait for detector and navigator"})
     end_state_hz: float = field(default=2.0, metadata={"help": "state rate once the flight is over (landed/crashed)"})

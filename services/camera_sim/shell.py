@@ -2,9 +2,12 @@
 
 Subscribes:
     ``cmd_vel`` (VelocityCommand, FIFO): velocity set-points; in lockstep, the one whose ``frame_seq`` is N answers
-        frame N (others, such as the navigator's repeats for older frames, are ignored).
+        frame N (others, such as the navigator's repeats for older frames, are ignored); in realtime, a command is
+        used only if it answers a frame between the last one answered and the newest one published. A ``seq`` not
+        above the last accepted one (a replay) is dropped and counted as invalid.
     ``request`` (FlightRequest, FIFO): LAND -> LANDING -> LANDED.
-    liveliness ``mav/<id>/alive/*``: take-off waits (up to ``wait_for_services_s``) for the detector and navigator.
+    liveliness ``mav/<id>/alive/*``: take-off waits (up to ``wait_for_services_s``) for the detector and navigator;
+        a navigator that comes back has its commands accepted from seq 0 again.
 Publishes:
     ``camera/image`` (CameraImage, bgr8): one frame every 1 / ``camera_hz`` s of sim time, ``seq`` from 0,
         ``stamp_ns`` = sim time of capture, plus the mount's ``hfov_deg`` and ``pitch_deg``.
@@ -17,9 +20,9 @@ Clocks (``clock``):
         ``failsafe_s`` of wall time while following -> HOVER (logged once), back to FOLLOW when commands return.
     lockstep: after publishing frame N, compute frame N+1 (physics with the last command, render) while the others
         work on N, then wait for the cmd_vel with frame_seq N, up to ``lockstep_timeout_s``, before publishing N+1;
-        on timeout keep the last command and count a late frame (logged at most once a second). Either way the
-        answer to frame N acts from frame N+1 on, as in realtime. The same failsafe runs on sim time: no answered
-        frame for ``failsafe_s`` of sim time -> HOVER.
+        on timeout count a late frame (logged at most once a second) and, while following, HOVER (failsafe) until
+        a frame is answered again: a dead detector or navigator must not leave the vehicle flying on its last
+        command. Either way the answer to frame N acts from frame N+1 on, as in realtime.
 
 Config keys (services/camera_sim/settings.py, defaults in default.yaml; env MAVLINE_CAMERA_SIM_<KEY>, CLI --key):
 world, clock, physics_hz, camera_hz, width, height, hfov_deg, pitch_deg, camera_drop_m, altitude_m, min_altitude_m,
@@ -75,8 +78,8 @@ class SimShell:
         self.alive_name = node.subscribe_liveliness("alive", topics.alive_pattern(node.vehicle_id))
         self.image_pub = node.publisher(topics.CAMERA_IMAGE)
         self.state_pub = node.publisher(topics.STATE)
-        self.present: set[str] = set()
         self.last_command: VelocityCommand | None = None
+        self.published_seq: int | None = None  # the newest frame out
         self.last_command_wall_s = time.monotonic()
         self.answered: VelocityCommand | None = None  # lockstep: the answer to the frame being waited for
         self.awaited_seq: int | None = None
@@ -93,7 +96,7 @@ class SimShell:
     # -- inbox ----------------------------------------------------------------------------------------------
     def handle(self, received: Received) -> None:
         if received.name == self.cmd_name:
-            command = self.node.decode(topics.CMD_VEL, received)
+            command = self.node.decode_new(topics.CMD_VEL, received)
             if isinstance(command, VelocityCommand):
                 self._on_command(command)
         elif received.name == self.request_name:
@@ -104,21 +107,27 @@ class SimShell:
                 else:
                     log.info("land request (%s) ignored: already %s", request.reason, self.sim.phase)
         elif received.name == self.alive_name:
-            service = received.key.rsplit("/", 1)[-1]
-            if service == self.node.service:
-                return
-            if received.payload == b"+" and service not in self.present:
-                self.present.add(service)
-                log.info("%s is up", service)
-            elif received.payload == b"-" and service in self.present:
-                self.present.discard(service)
-                log.warning("%s is gone", service)
+            change = self.node.presence_change(received)
+            if change is not None:
+                log.log(logging.INFO if change.up else logging.WARNING, "%s", change.describe())
+
+    @property
+    def present(self) -> set[str]:
+        return self.node.presence.up
 
     def _on_command(self, command: VelocityCommand) -> None:
         if self.settings.clock == Clock.LOCKSTEP:
             if command.frame_seq == self.awaited_seq:
                 self.answered = command
             return  # other frames' commands (repeats, stragglers) must not change a deterministic run
+        oldest = self.last_command.frame_seq if self.last_command is not None else 0
+        if self.published_seq is None or not oldest <= command.frame_seq <= self.published_seq:
+            # An answer to a frame older than the one already answered is a straggler or a replay; one to a frame
+            # not yet published comes from another flight (e.g. a navigator still repeating for a simulator that
+            # was restarted). Neither may steer this one.
+            self.node.invalid.record(topics.CMD_VEL.name, ValueError(
+                f"cmd_vel answers frame {command.frame_seq}, outside {oldest}..{self.published_seq}"))
+            return
         self.last_command = command
         self.last_command_wall_s = time.monotonic()
         self.sim.set_command(to_setpoint(command))
@@ -161,6 +170,7 @@ class SimShell:
         self.state_pub.put(to_message(frame.state, self.state_seq))
         self.state_seq += 1
         self.frames += 1
+        self.published_seq = frame.seq
 
     def log_events(self) -> None:
         for event in self.sim.pop_events():
@@ -247,7 +257,6 @@ class SimShell:
         loop instead of waiting for it.
         """
         sim, s = self.sim, self.settings
-        last_answer_s = sim.time_s
         frame = sim.advance_to_next_frame()
         while self.node.running:
             self.log_events()
@@ -267,12 +276,13 @@ class SimShell:
             if self.answered is not None:
                 sim.set_command(to_setpoint(self.answered))
                 self.last_command = self.answered
-                last_answer_s = sim.time_s
                 self._set_failsafe(False, f"frame {frame.seq} answered")
             elif self.node.running:
                 self._count_late(frame.seq)
-                if sim.phase == FlightPhase.FOLLOW and sim.time_s - last_answer_s > s.failsafe_s:
-                    self._set_failsafe(True, f"no answered frame for {s.failsafe_s:g} s of sim time")
+                if sim.phase == FlightPhase.FOLLOW:
+                    # Sim time stands still while it waits, so a timed-out frame already means a second or more
+                    # of wall time without an answer: hover from the next frame on rather than fly blind.
+                    self._set_failsafe(True, f"no cmd_vel for frame {frame.seq} within {s.lockstep_timeout_s:g} s")
             self._summary()
             frame = next_frame
         self.awaited_seq = None

@@ -125,9 +125,11 @@ def test_lockstep_advances_only_as_frames_are_answered(navigator: Navigator, cap
             late_seq = seq + 20
         if seq == late_seq:
             t_late = time.monotonic()
-            continue  # no answer: the simulator waits lockstep_timeout_s, then goes on with the last command
+            continue  # no answer: the simulator waits lockstep_timeout_s, then hovers until answered again
         if late_seq is not None and seq == late_seq + 1:
             assert time.monotonic() - t_late >= LOCKSTEP.lockstep_timeout_s * 0.9, "the timeout was waited out"
+        if late_seq is not None and seq == late_seq + 2:
+            assert state.phase == Phase.HOVER, f"the frame after a late one is flown in the failsafe hover: {state}"
         if late_seq is not None and seq == late_seq + 40:
             assert state.position[0] > 0.3, f"flew forward while following: {state.position}"
             navigator.node.publisher(topics.REQUEST).put(FlightRequest(0, state.stamp_ns, Request.LAND, "test"))
@@ -160,8 +162,11 @@ def test_lockstep_advances_only_as_frames_are_answered(navigator: Navigator, cap
         frame = replay.advance_to_next_frame()  # frame seq + 1
         if seq == land_after:
             replay.request_land("test")
-        if seq in commands:  # a late frame keeps the last command
+        if seq in commands:
             replay.set_command(commands[seq])
+            replay.set_hover(False, "answered again")  # the failsafe ends with the first answer after a late frame
+        else:  # a late frame keeps the last command and, while following, hovers from the next frame on
+            replay.set_hover(True, "late frame")
         wire = by_seq[frame.seq]
         assert (wire.position, wire.velocity, wire.rpy, wire.phase.value) == (
             frame.state.position, frame.state.velocity, frame.state.rpy, frame.state.phase.value), f"frame {seq + 1}"
