@@ -1,7 +1,11 @@
 """The detector service: camera frames in, line detections and directions out, over Zenoh.
 
 Subscribes:
-    mav/<id>/camera/image   CameraImage     latest only (a slow detector skips frames, it never works a backlog)
+    mav/<id>/camera/image   CameraImage     latest only (a slow detector skips frames, it never works a backlog);
+                                            invalid frames and frames whose seq is not above the last one processed
+                                            (replays) are dropped and counted
+    mav/<id>/alive/*        liveliness      logged; a camera_sim that comes back (restarted) is a new stream, taken
+                                            from its frame 0
 Publishes, once per processed frame, with that frame's ``frame_seq`` and ``stamp_ns``:
     mav/<id>/line           LineDetection   raw and Kalman-filtered centroid (px), angle, segment count, proc_ms
     mav/<id>/direction      Direction       forward, left, right, search or end
@@ -37,17 +41,23 @@ INBOX_TIMEOUT_S = 0.1  # how often the loop checks whether the node is stopping
 def run(node: Node, settings: DetectorSettings) -> int:
     """Process camera frames until the node stops; returns the exit code (0)."""
     node.subscribe(topics.CAMERA_IMAGE, latest_only=True)
+    alive = node.watch_services()
     line_publisher = node.publisher(topics.LINE)
     direction_publisher = node.publisher(topics.DIRECTION)
     detector = LineDetector(settings)
     seq = 0
     while node.running:
         received = node.inbox.get(timeout_s=INBOX_TIMEOUT_S)
+        if received is not None and received.name == alive:
+            change = node.presence_change(received)
+            if change is not None:
+                log.log(logging.INFO if change.up else logging.WARNING, "%s", change.describe())
+            continue
         if received is None or received.name != topics.CAMERA_IMAGE.name:
             continue
-        frame = node.decode(topics.CAMERA_IMAGE, received)
+        frame = node.decode_new(topics.CAMERA_IMAGE, received)
         if not isinstance(frame, CameraImage):
-            continue  # invalid: already counted and logged by the node
+            continue  # invalid or a replay: already counted and logged by the node
         result = detector.process(frame.to_array(), frame.seq, frame.stamp_ns)
         line_publisher.put(result.line_message(seq))
         direction_publisher.put(Direction(seq, frame.seq, frame.stamp_ns, result.command))
