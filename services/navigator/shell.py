@@ -1,7 +1,9 @@
 """The navigator's Zenoh shell: directions in, velocity commands (and one land request) out.
 
 Subscribes: ``direction`` (Direction, FIFO), ``line`` (LineDetection, FIFO, the latest one kept for the
-proportional policy and for remembering the side the line was last seen on).
+proportional policy and for remembering the side the line was last seen on); invalid messages and messages whose seq
+is not above the last one accepted on their topic (replays) are dropped and counted. Liveliness ``mav/<id>/alive/*``:
+logged; a detector that comes back (restarted) has its streams accepted from seq 0 again.
 Publishes: ``cmd_vel`` (VelocityCommand) once per Direction, as soon as it is decoded, with the Direction's
 ``frame_seq`` and ``stamp_ns`` (with the proportional policy, as soon as both the Direction and the LineDetection of
 its frame are in, or ``line_wait_s`` after the Direction); ``request`` (FlightRequest LAND) once, when the control law
@@ -117,17 +119,22 @@ class NavigatorLoop:
 def run(node: Node, settings: NavigatorSettings) -> int:
     directions = node.subscribe(topics.DIRECTION)
     lines = node.subscribe(topics.LINE)
+    alive = node.watch_services()
     loop = NavigatorLoop(node, settings)
     while node.running:
         received = node.inbox.get(timeout_s=max(0.0, min(loop.next_wake_s - time.monotonic(), 0.5)))
         if received is not None and received.name == directions:
-            direction = node.decode(topics.DIRECTION, received)
+            direction = node.decode_new(topics.DIRECTION, received)
             if isinstance(direction, Direction):
                 loop.on_direction(direction, time.monotonic())
         elif received is not None and received.name == lines:
-            line = node.decode(topics.LINE, received)
+            line = node.decode_new(topics.LINE, received)
             if isinstance(line, LineDetection):
                 loop.on_line(line)
+        elif received is not None and received.name == alive:
+            change = node.presence_change(received)
+            if change is not None:
+                log.log(logging.INFO if change.up else logging.WARNING, "%s", change.describe())
         loop.on_timer(time.monotonic())
     return 0
 
