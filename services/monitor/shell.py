@@ -109,10 +109,11 @@ class MonitorLoop:
     # -- inputs -----------------------------------------------------------------------------------------------
     def on_received(self, received: Received, wall_ns: int) -> None:
         if received.name == ALIVE:
+            self.node.presence_change(received)  # a service that comes back: its streams from seq 0 again
             self._on_alive(received.key, received.payload == b"+")
             return
         topic = topics.BY_NAME[received.name]
-        message = self.node.decode(topic, received)
+        message = self.node.decode_new(topic, received)  # invalid messages and replays: dropped and counted
         if message is None:
             return
         self.rates.add(topic.name, wall_ns, message.stamp_ns)
@@ -159,6 +160,12 @@ class MonitorLoop:
         log.info("%s %s", service, "is up" if appeared else "went away")
 
     def _on_state(self, state: VehicleState, wall_ns: int) -> None:
+        if self.last_state is not None and state.stamp_ns < self.last_state.stamp_ns:
+            # Replays are dropped before this point, so time going back means a new simulator: a new flight from the
+            # start pose, whose progress must be followed from the start of the route again.
+            log.warning("sim time went back from %.2f to %.2f s: camera_sim restarted, following the new flight from "
+                        "the start", self.last_state.stamp_ns / NS_PER_S, state.stamp_ns / NS_PER_S)
+            self.follower = RouteFollower(self.track.route)
         if self.last_state is None or state.phase != self.last_state.phase:
             log.info("phase %s (sim %.2f s)", state.phase, state.stamp_ns / NS_PER_S)
         self.last_state = state
