@@ -75,7 +75,6 @@ class NetNamespace:
     def __init__(self, name: str, hosts: Mapping[str, str] | None = None) -> None:
         self.name = name
         self._etc_dir = NETNS_ETC / name
-        self._made_netns_etc = not NETNS_ETC.exists()
         _ip("netns", "add", name)
         try:
             _ip("link", "set", "lo", "up", netns=name)
@@ -112,9 +111,10 @@ class NetNamespace:
         # Deleting the namespace removes its interfaces (a veth end takes its peer with it).
         subprocess.run(["ip", "netns", "del", self.name], capture_output=True)
         shutil.rmtree(self._etc_dir, ignore_errors=True)
-        if self._made_netns_etc:
-            with contextlib.suppress(OSError):
-                NETNS_ETC.rmdir()
+        # /etc/netns itself goes once empty, whoever made it: with two test runs at once (two developers' suites on
+        # one machine), the one that made it may finish first, while the other's entry is still in it.
+        with contextlib.suppress(OSError):
+            NETNS_ETC.rmdir()
 
     def __enter__(self) -> NetNamespace:
         return self
