@@ -11,11 +11,19 @@ each service's arguments and effective settings, for the flight report.
 The run ends by itself when the monitor has written the run folder (the vehicle landed or crashed, or the timeout
 passed); then every process is stopped and the exit code says whether the flight completed:
 0 completed, 1 not completed (or crashed), 2 bad command line or configuration, 3 a service died.
+
+A detector or navigator that dies is started again (the vehicle hovers meanwhile: see docs/reliability.md), up to
+``--restarts`` times per service; one that keeps crashing, or a camera_sim or monitor that dies, ends the run: the
+launcher says which service died and why (its exit code or signal and the last line it wrote on stderr), stops the
+others and exits 3. A service that refuses its configuration (exit 2) ends the run with exit 2 and its error line.
+Every service's stderr passes through the launcher line by line (so it can quote the last one), except the
+monitor's when the launcher's stderr is a terminal (its status line updates in place there).
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import ctypes
 import json
 import logging
@@ -23,11 +31,13 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Any
 
 from common import config, topics
 from common.node import setup_logging
@@ -40,6 +50,9 @@ DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 DEFAULT_VIEW_PORT = 8765
 STOP_GRACE_S = 5.0
 EXIT_COMPLETED, EXIT_NOT_COMPLETED, EXIT_CONFIG, EXIT_SERVICE_DIED = 0, 1, 2, 3
+DEFAULT_RESTARTS = 3
+RESTARTABLE = ("detector", "navigator")  # the vehicle hovers while they are away; camera_sim is the vehicle itself
+STDERR_TAIL_LINES = 20
 
 
 @dataclass(frozen=True)
@@ -57,7 +70,7 @@ class ServiceSpec:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = config.CommandLineParser(
         prog="mavline up",
         description="Fly a warehouse: camera_sim, detector, navigator and monitor as four processes over Zenoh.",
     )
@@ -77,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--log-level", type=str.upper, choices=config.LOG_LEVELS, default="INFO")
     parser.add_argument("--view", nargs="?", type=int, const=DEFAULT_VIEW_PORT, default=None, metavar="PORT",
                         help=f"also serve a live view for Foxglove on ws://127.0.0.1:PORT (default {DEFAULT_VIEW_PORT})")
+    parser.add_argument("--restarts", type=int, default=DEFAULT_RESTARTS, metavar="N",
+                        help=f"times a dead {' or '.join(RESTARTABLE)} is started again before the run is given up "
+                             f"(default {DEFAULT_RESTARTS})")
     return parser
 
 
@@ -117,17 +133,81 @@ def _die_with_parent() -> None:
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
+def describe_exit(returncode: int) -> str:
+    """"exited with code 1", "was killed by SIGKILL"."""
+    if returncode < 0:
+        try:
+            return f"was killed by {signal.Signals(-returncode).name}"
+        except ValueError:
+            return f"was killed by signal {-returncode}"
+    return f"exited with code {returncode}"
+
+
+def last_words(lines: Sequence[str]) -> str | None:
+    """The line of a service's stderr that says why it stopped: the last one that is not empty."""
+    for line in reversed(lines):
+        if line.strip():
+            return line.strip()
+    return None
+
+
+class StderrTail:
+    """Forwards a child's stderr to ours line by line and keeps the last lines, to quote when the child dies."""
+
+    def __init__(self, stream: Any) -> None:
+        self.lines: collections.deque[str] = collections.deque(maxlen=STDERR_TAIL_LINES)
+        self._stream = stream
+        self._thread = threading.Thread(target=self._pump, name="stderr", daemon=True)
+        self._thread.start()
+
+    def _pump(self) -> None:
+        out = sys.stderr.buffer
+        for raw in iter(self._stream.readline, b""):
+            self.lines.append(raw.decode(errors="replace").rstrip("\n"))
+            try:
+                out.write(raw)
+                out.flush()
+            except (OSError, ValueError):  # our stderr is gone: keep collecting the tail
+                pass
+        self._stream.close()
+
+    def join(self, timeout_s: float = 1.0) -> None:
+        """Wait (briefly) until everything the child wrote has been read."""
+        self._thread.join(timeout_s)
+
+
 class ProcessGroup:
     """The running services: start, watch, stop."""
 
-    def __init__(self) -> None:
+    def __init__(self, pass_through: Sequence[str] = ()) -> None:
         self.processes: dict[str, subprocess.Popen[bytes]] = {}
+        self.tails: dict[str, StderrTail] = {}
+        self.starts: collections.Counter[str] = collections.Counter()
+        self._pass_through = set(pass_through)  # services whose stderr stays ours (not piped)
 
     def start(self, spec: ServiceSpec, env: dict[str, str] | None = None) -> None:
         log.debug("starting %s: %s", spec.service, " ".join(spec.argv))
-        self.processes[spec.service] = subprocess.Popen(
-            spec.argv, preexec_fn=_die_with_parent, env=env, stdin=subprocess.DEVNULL
-        )
+        piped = spec.service not in self._pass_through
+        proc = subprocess.Popen(spec.argv, preexec_fn=_die_with_parent, env=env, stdin=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE if piped else None)
+        self.processes[spec.service] = proc
+        self.starts[spec.service] += 1
+        if piped:
+            self.tails[spec.service] = StderrTail(proc.stderr)
+        else:
+            self.tails.pop(spec.service, None)
+
+    def why(self, service: str) -> str:
+        """How ``service`` ended and, if it said one, the last line it wrote."""
+        proc = self.processes[service]
+        text = describe_exit(proc.returncode) if proc.returncode is not None else "is running"
+        tail = self.tails.get(service)
+        if tail is not None:
+            tail.join()
+            words = last_words(tail.lines)
+            if words:
+                text += f"; its last words: {words}"
+        return text
 
     def exited(self) -> dict[str, int]:
         return {name: proc.returncode for name, proc in self.processes.items() if proc.poll() is not None}
@@ -145,6 +225,8 @@ class ProcessGroup:
                 log.warning("%s did not stop within %.0f s: killing it", name, STOP_GRACE_S)
                 proc.kill()
                 proc.wait()
+        for tail in self.tails.values():
+            tail.join()
 
 
 def summarise(metrics: dict) -> str:
@@ -178,6 +260,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         problems.append(f"--timeout {args.timeout}: expected > 0 seconds")
     if args.view is not None and not 0 < args.view <= 65535:
         problems.append(f"--view {args.view}: expected a port 1..65535")
+    if args.restarts < 0:
+        problems.append(f"--restarts {args.restarts}: expected 0 or more")
     if problems:
         print(f"mavline up: error: {problems[0]}", file=sys.stderr)
         return EXIT_CONFIG
@@ -185,7 +269,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     world_name = Path(args.world).stem
     run_dir = Path(args.out) / f"{stamp}-{world_name}"
-    group = ProcessGroup()
+    # The monitor's status line is updated in place on a terminal: leave it the terminal.
+    group = ProcessGroup(pass_through=("monitor",) if sys.stderr.isatty() else ())
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     started = time.monotonic()
     hard_deadline = None if args.timeout is None else started + args.timeout + 120.0
@@ -198,13 +283,27 @@ def main(argv: Sequence[str] | None = None) -> int:
                  args.listen)
         if args.view is not None:
             log.info("live view on ws://127.0.0.1:%d (Foxglove: Open connection -> Foxglove WebSocket)", args.view)
+        by_name = {spec.service: spec for spec in specs}
         while True:
             exited = group.exited()
+            refused = [name for name, code in exited.items() if code == EXIT_CONFIG]
+            if refused:
+                log.error("%s refused its configuration (%s): stopping the others", refused[0], group.why(refused[0]))
+                return EXIT_CONFIG
             if "monitor" in exited:
                 break
-            if exited:
-                name, code = next(iter(exited.items()))
-                log.error("%s exited with code %s before the run ended: stopping the others", name, code)
+            for name, code in exited.items():
+                restarts_done = group.starts[name] - 1
+                if name in RESTARTABLE and restarts_done < args.restarts:
+                    log.warning("%s %s: starting it again (restart %d of %d)", name, group.why(name),
+                                restarts_done + 1, args.restarts)
+                    group.start(by_name[name])
+                    continue
+                if name in RESTARTABLE:
+                    log.error("%s keeps crashing: it died %d times, the last time it %s; stopping the others", name,
+                              group.starts[name], group.why(name))
+                else:
+                    log.error("%s %s before the run ended: stopping the others", name, group.why(name))
                 return EXIT_SERVICE_DIED
             if hard_deadline is not None and time.monotonic() > hard_deadline:
                 log.error("the monitor did not end the run within --timeout + 120 s: stopping everything")
@@ -220,8 +319,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         metrics = json.loads(metrics_file.read_text())
     except (OSError, json.JSONDecodeError) as exc:
-        log.error("no readable %s (%s): the monitor exited with code %s", metrics_file, exc,
-                  group.processes["monitor"].returncode)
+        log.error("no readable %s (%s): the monitor %s", metrics_file, exc, group.why("monitor"))
         return EXIT_SERVICE_DIED
     log.info("%s", summarise(metrics))
     log.info("run folder: %s", run_dir)
