@@ -76,6 +76,11 @@ class Presence:
         self.up: set[str] = set()
         self._gone: set[str] = set()
 
+    @property
+    def gone(self) -> frozenset[str]:
+        """Services that went away and have not come back."""
+        return frozenset(self._gone)
+
     def update(self, key: str, appeared: bool) -> PresenceChange | None:
         """Feed one liveliness sample (token key, PUT = appeared); returns the change, or None if nothing changed."""
         service = key.rsplit("/", 1)[-1]

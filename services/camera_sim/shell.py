@@ -7,7 +7,9 @@ Subscribes:
         above the last accepted one (a replay) is dropped and counted as invalid.
     ``request`` (FlightRequest, FIFO): LAND -> LANDING -> LANDED.
     liveliness ``mav/<id>/alive/*``: take-off waits (up to ``wait_for_services_s``) for the detector and navigator;
-        a navigator that comes back has its commands accepted from seq 0 again.
+        while following, either of them going away (its process died: the token goes within milliseconds) is a
+        failsafe HOVER at once, held until every partner that went away is back and commands come again; a
+        navigator that comes back has its commands accepted from seq 0 again.
 Publishes:
     ``camera/image`` (CameraImage, bgr8): one frame every 1 / ``camera_hz`` s of sim time, ``seq`` from 0,
         ``stamp_ns`` = sim time of capture, plus the mount's ``hfov_deg`` and ``pitch_deg``.
@@ -110,10 +112,18 @@ class SimShell:
             change = self.node.presence_change(received)
             if change is not None:
                 log.log(logging.INFO if change.up else logging.WARNING, "%s", change.describe())
+                if not change.up and change.service in PARTNERS:
+                    # A dead partner is known at once from its token: no need to fly on for failsafe_s first.
+                    self._set_failsafe(True, f"{change.service} went away")
 
     @property
     def present(self) -> set[str]:
         return self.node.presence.up
+
+    @property
+    def partners_back(self) -> bool:
+        """No partner is known to have gone away (one whose token never appeared does not hold the failsafe)."""
+        return not set(PARTNERS) & self.node.presence.gone
 
     def _on_command(self, command: VelocityCommand) -> None:
         if self.settings.clock == Clock.LOCKSTEP:
@@ -131,7 +141,8 @@ class SimShell:
         self.last_command = command
         self.last_command_wall_s = time.monotonic()
         self.sim.set_command(to_setpoint(command))
-        self._set_failsafe(False, "commands are back")
+        if self.partners_back:  # the navigator's repeats go on while the detector is away: not enough to follow
+            self._set_failsafe(False, "commands are back")
 
     def drain_until(self, deadline_s: float) -> None:
         """Handle inbox items until the wall clock reaches deadline_s (monotonic) or the node stops."""
@@ -276,7 +287,8 @@ class SimShell:
             if self.answered is not None:
                 sim.set_command(to_setpoint(self.answered))
                 self.last_command = self.answered
-                self._set_failsafe(False, f"frame {frame.seq} answered")
+                if self.partners_back:
+                    self._set_failsafe(False, f"frame {frame.seq} answered")
             elif self.node.running:
                 self._count_late(frame.seq)
                 if sim.phase == FlightPhase.FOLLOW:
