@@ -11,7 +11,7 @@ asks to land.
 
 While no Direction arrives (wall clock), the last command is repeated every 1 / ``repeat_rate_hz`` seconds with its
 own frame_seq, so camera_sim's realtime failsafe never fires; after ``silence_timeout_s`` the repetition is zero
-velocity (hover) instead. Nothing is sent before the first Direction: in lockstep, a made-up answer could be taken for
+velocity (hover) instead, and at once when the detector's liveliness token goes away (its process died). Nothing is sent before the first Direction: in lockstep, a made-up answer could be taken for
 the answer to frame 0.
 
 Config keys (services/navigator/settings.py, defaults in default.yaml; env MAVLINE_NAVIGATOR_<KEY>, CLI --key):
@@ -83,6 +83,12 @@ class NavigatorLoop:
         if self.waiting is not None and line.frame_seq >= self.waiting.frame_seq:
             self._answer(self.waiting)
 
+    def on_detector_gone(self, now_s: float) -> None:
+        """The detector died: hover now (zero velocity from the next repeat, which is due at once)."""
+        if self.last_cmd is not None:
+            self.last_direction_wall_s = -math.inf
+            self.next_repeat_wall_s = now_s
+
     def on_timer(self, now_s: float) -> None:
         if self.waiting is not None and now_s >= self.waiting_deadline_s:
             self._answer(self.waiting)
@@ -135,6 +141,8 @@ def run(node: Node, settings: NavigatorSettings) -> int:
             change = node.presence_change(received)
             if change is not None:
                 log.log(logging.INFO if change.up else logging.WARNING, "%s", change.describe())
+                if change.service == "detector" and not change.up:
+                    loop.on_detector_gone(time.monotonic())
         loop.on_timer(time.monotonic())
     return 0
 
