@@ -29,6 +29,7 @@ import json
 import logging
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -229,6 +230,26 @@ class ProcessGroup:
             tail.join()
 
 
+def listen_problem(endpoint: str) -> str | None:
+    """Why camera_sim could not listen on a ``tcp/HOST:PORT`` endpoint (the port is taken), or None.
+
+    Checked before anything starts, so a port in use is one line and exit 2 rather than a camera_sim that dies
+    among three services that have already started."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port_text = address.rpartition(":")
+    if proto != "tcp" or not port_text.isdigit() or int(port_text) == 0:
+        return None
+    host = host.strip("[]")
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as Zenoh's listener does
+        try:
+            sock.bind((host, int(port_text)))
+        except OSError as exc:
+            return f"--listen {endpoint}: {exc.strerror.lower() if exc.strerror else exc}"
+    return None
+
+
 def summarise(metrics: dict) -> str:
     def fmt(key: str, unit: str = "", digits: int = 3) -> str:
         value = metrics.get(key)
@@ -262,6 +283,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         problems.append(f"--view {args.view}: expected a port 1..65535")
     if args.restarts < 0:
         problems.append(f"--restarts {args.restarts}: expected 0 or more")
+    if not problems and (problem := listen_problem(args.listen)) is not None:
+        problems.append(problem)
     if problems:
         print(f"mavline up: error: {problems[0]}", file=sys.stderr)
         return EXIT_CONFIG
