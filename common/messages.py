@@ -181,7 +181,8 @@ class Message:
         if not isinstance(wire, dict):
             raise MessageError(f"{cls.__name__}: expected a map, got {type(wire).__name__}")
         version = wire.get("v")
-        if version != SCHEMA_VERSION:
+        # Exactly the integer: True and 1.0 compare equal to 1 in Python but are not version 1 on the wire.
+        if type(version) is not int or version != SCHEMA_VERSION:
             raise MessageError(f"{cls.__name__}: schema version {version!r}, expected {SCHEMA_VERSION}")
         missing = [name for name in cls.CHECKS if name not in wire]
         if missing:

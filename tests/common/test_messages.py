@@ -39,9 +39,10 @@ def test_image_array_round_trip() -> None:
 
 
 @pytest.mark.parametrize("message", EXAMPLES, ids=lambda msg: type(msg).__name__)
-def test_wrong_version_rejected(message: m.Message) -> None:
+@pytest.mark.parametrize("version", [2, 0, -1, True, 1.0, "1", None, [1]])
+def test_wrong_version_rejected(message: m.Message, version: object) -> None:
     wire = message.to_wire()
-    wire["v"] = 2
+    wire["v"] = version  # True and 1.0 equal 1 in Python: they must still be refused
     with pytest.raises(m.MessageError, match="schema version"):
         type(message).decode(msgpack.packb(wire))
 
@@ -103,7 +104,34 @@ def test_any_bytes_decode_or_raise_message_error(payload: bytes, kind: type[m.Me
         message = kind.decode(payload)
     except m.MessageError:
         return
+    assert_valid(message, kind)
+
+
+def assert_valid(message: m.Message, kind: type[m.Message]) -> None:
+    """A decoded message is of the asked type and whole: it encodes and decodes back to itself."""
     assert isinstance(message, kind)
+    assert kind.decode(message.encode()).to_wire() == message.to_wire()
+
+
+@settings(max_examples=400, deadline=None)
+@given(message=st.sampled_from(EXAMPLES), data=st.data())
+def test_damaged_valid_messages_decode_or_raise_message_error(message: m.Message, data: st.DataObject) -> None:
+    """Valid payloads cut short, with bytes flipped or bytes appended: a valid message or MessageError."""
+    payload = bytearray(message.encode())
+    how = data.draw(st.sampled_from(["truncate", "flip", "append"]))
+    if how == "truncate":
+        payload = payload[:data.draw(st.integers(0, len(payload) - 1))]
+    elif how == "flip":
+        for _ in range(data.draw(st.integers(1, 4))):
+            index = data.draw(st.integers(0, len(payload) - 1))
+            payload[index] ^= data.draw(st.integers(1, 255))
+    else:
+        payload += data.draw(st.binary(min_size=1, max_size=16))
+    try:
+        decoded = type(message).decode(bytes(payload))
+    except m.MessageError:
+        return
+    assert_valid(decoded, type(message))
 
 
 _wire_values = st.recursive(
@@ -122,4 +150,4 @@ def test_any_msgpack_map_decodes_or_raises_message_error(kind: type[m.Message], 
         message = kind.decode(msgpack.packb(wire, use_bin_type=True))
     except m.MessageError:
         return
-    assert isinstance(message, kind)
+    assert_valid(message, kind)
