@@ -8,7 +8,7 @@ The effective value of a field is, from weakest to strongest:
 Connection settings are shared by every service and work the same way:
 
     --id ID                  MAVLINE_ID                    vehicle id in every key (default mav0)
-    --mode MODE              MAVLINE_ZENOH_MODE            peer (default), client or router
+    --mode MODE              MAVLINE_ZENOH_MODE            peer, client or router (default: the config file's mode, else peer)
     --connect ENDPOINT ...   MAVLINE_ZENOH_CONNECT         endpoints to connect to, comma-separated in the variable
     --listen ENDPOINT ...    MAVLINE_ZENOH_LISTEN          endpoints to listen on, comma-separated in the variable
     --zenoh-config FILE      MAVLINE_ZENOH_CONFIG          a Zenoh JSON5 config file, applied before the above
@@ -166,6 +166,19 @@ def _env_bool(name: str, value: str) -> bool:
     raise ConfigError(f"{name}={value!r}: expected true or false")
 
 
+def _mode_in_file(config_file: str | None) -> str | None:
+    """The ``mode`` a Zenoh config file sets, so that --zenoh-config client.json5 alone gives a client."""
+    if config_file is None or not Path(config_file).is_file():
+        return None  # ZenohSettings reports a missing file
+    import zenoh
+
+    try:
+        mode = json.loads(zenoh.Config.from_file(config_file).get_json("mode"))
+    except Exception as exc:  # zenoh raises ZError with the parser's message
+        raise ConfigError(f"zenoh config file {config_file}: {exc}") from None
+    return mode if isinstance(mode, str) else None
+
+
 def load_common(args: argparse.Namespace, env: Mapping[str, str] = os.environ) -> CommonSettings:
     """Common settings from the CLI over the environment over the defaults."""
 
@@ -183,11 +196,12 @@ def load_common(args: argparse.Namespace, env: Mapping[str, str] = os.environ) -
     scouting = getattr(args, "multicast_scouting", None)
     if scouting is None:
         scouting = _env_bool("MAVLINE_MULTICAST_SCOUTING", scouting_env) if scouting_env else False
+    config_file = pick(getattr(args, "zenoh_config", None), "MAVLINE_ZENOH_CONFIG", None)
     zenoh_settings = ZenohSettings(
-        mode=pick(getattr(args, "mode", None), "MAVLINE_ZENOH_MODE", "peer"),
+        mode=pick(getattr(args, "mode", None), "MAVLINE_ZENOH_MODE", None) or _mode_in_file(config_file) or "peer",
         connect=tuple(getattr(args, "connect", None) or _env_list(env.get("MAVLINE_ZENOH_CONNECT")) or ()),
         listen=tuple(getattr(args, "listen", None) or _env_list(env.get("MAVLINE_ZENOH_LISTEN")) or ()),
-        config_file=pick(getattr(args, "zenoh_config", None), "MAVLINE_ZENOH_CONFIG", None),
+        config_file=config_file,
         multicast_scouting=scouting,
     )
     connect_wait = pick(getattr(args, "connect_timeout", None), "MAVLINE_ZENOH_CONNECT_TIMEOUT_S",

@@ -165,3 +165,14 @@ def test_command_line_errors_are_one_line(capsys: pytest.CaptureFixture[str]) ->
     assert stopped.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["mavline thing: error: unrecognized arguments: --bogus (--help lists the options)"]
+
+
+def test_mode_comes_from_the_zenoh_config_file_unless_given(tmp_path: Path) -> None:
+    client_file = tmp_path / "client.json5"
+    client_file.write_text('{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:7447"] } }')
+    assert config.load_common(parse(["--zenoh-config", str(client_file)]), {}).zenoh.mode == "client"
+    assert config.load_common(parse(["--zenoh-config", str(client_file), "--mode", "peer"]), {}).zenoh.mode == "peer"
+    assert config.load_common(parse([]), {"MAVLINE_ZENOH_CONFIG": str(client_file)}).zenoh.mode == "client"
+    plain_file = tmp_path / "plain.json5"
+    plain_file.write_text("{}")
+    assert config.load_common(parse(["--zenoh-config", str(plain_file)]), {}).zenoh.mode == "peer"
