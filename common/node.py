@@ -349,7 +349,6 @@ def service_main(
                 return 0
     except KeyboardInterrupt:
         return 0
-    except config.ConfigError as exc:
-        log.error("%s", exc)
+    except config.ConfigError as exc:  # one line, no log line besides: the user reads it as the command's answer
         print(f"mavline {service}: error: {exc}", file=sys.stderr)
         return 2

@@ -49,7 +49,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0 if argv else 2
     command, rest = argv[0], argv[1:]
     if ALIASES.get(command, command) not in COMMANDS:
-        print(f"mavline: error: unknown command {command!r}\n\n{usage()}", file=sys.stderr)
+        print(f"mavline: error: unknown command {command!r} (mavline --help lists the commands)", file=sys.stderr)
         return 2
     return resolve(command)(rest) or 0
 
