@@ -71,7 +71,7 @@ class PresenceChange:
 class Presence:
     """Which services of the vehicle are up, from their liveliness tokens, and which came back after going away."""
 
-    def __init__(self, own_service: str) -> None:
+    def __init__(self, own_service: str | None) -> None:
         self.own_service = own_service
         self.up: set[str] = set()
         self._gone: set[str] = set()

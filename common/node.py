@@ -160,10 +160,14 @@ class InvalidCounter:
 
 
 class Node:
-    """A service's connection to the mavline network (use as a context manager)."""
+    """A service's connection to the mavline network (use as a context manager).
 
-    def __init__(self, service: str, common: config.CommonSettings, announce_on_enter: bool = True) -> None:
-        if service not in topics.SERVICES:
+    ``service`` None makes a tool's node (``mavline replay``, ``mavline view``): the same connection, inbox and
+    publishers, but no liveliness token, since nothing waits for a tool and the four flying services stay the registry.
+    """
+
+    def __init__(self, service: str | None, common: config.CommonSettings, announce_on_enter: bool = True) -> None:
+        if service is not None and service not in topics.SERVICES:
             raise ValueError(f"unknown service {service!r}")
         self.service = service
         self.vehicle_id = common.vehicle_id
@@ -233,7 +237,7 @@ class Node:
 
     def announce(self) -> None:
         """Declare this service's liveliness token (once); called on the first ``inbox.get`` unless called before."""
-        if self._token is None and self.session is not None:
+        if self._token is None and self.session is not None and self.service is not None:
             self._token = self.session.liveliness().declare_token(topics.alive_key(self.vehicle_id, self.service))
 
     @property
@@ -275,6 +279,22 @@ class Node:
         )
         self._subscribers.append(subscriber)
         return name
+
+    def service_alive(self, service: str, timeout_s: float) -> bool:
+        """Whether ``service``'s liveliness token for this vehicle answers within ``timeout_s`` (a query, not the inbox)."""
+        assert self.session is not None, "use Node as a context manager"
+        replies = self.session.liveliness().get(topics.alive_key(self.vehicle_id, service), timeout=timeout_s)
+        return any(reply.ok is not None for reply in replies)
+
+    def wait_for_service(self, service: str, timeout_s: float) -> bool:
+        """Poll for ``service``'s token until it is there or ``timeout_s`` passed."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if self.service_alive(service, timeout_s=1.0):
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.2)
 
     def decode(self, topic: Topic, received: Received) -> Message | None:
         """The message in ``received``, or None (counted and logged) if it is invalid."""

@@ -28,8 +28,7 @@ from dataclasses import dataclass
 
 from common import config, topics
 from common.messages import CameraImage, Direction, LineDetection
-from common.node import Publisher, setup_logging
-from services.monitor.bus import ToolSession
+from common.node import Node, Publisher, setup_logging
 from services.monitor.recording import Recording, RecordingError, open_recording
 from services.monitor.replay import Comparison, FrameSelection, Pace, compare, due_offset_s
 
@@ -84,7 +83,7 @@ def _options(args: argparse.Namespace) -> tuple[list[str], list[str]]:
     return names, problems
 
 
-def _drain(session: ToolSession, answers: Answers, timeout_s: float = 0.0) -> None:
+def _drain(session: Node, answers: Answers, timeout_s: float = 0.0) -> None:
     """Take what is in the inbox (waiting at most ``timeout_s`` for the first item)."""
     received = session.inbox.get(timeout_s=timeout_s)
     while received is not None:
@@ -97,7 +96,7 @@ def _drain(session: ToolSession, answers: Answers, timeout_s: float = 0.0) -> No
         received = session.inbox.get(timeout_s=0)
 
 
-def _wait_for_answer(session: ToolSession, answers: Answers, frame_seq: int, timeout_s: float) -> bool:
+def _wait_for_answer(session: Node, answers: Answers, frame_seq: int, timeout_s: float) -> bool:
     deadline = time.monotonic() + timeout_s
     while frame_seq not in answers.lines:
         remaining = deadline - time.monotonic()
@@ -119,7 +118,7 @@ def _recorded_answers(recording: Recording) -> Answers:
     return answers
 
 
-def replay(session: ToolSession, recording: Recording, names: Sequence[str], pace: Pace, speed: float,
+def replay(session: Node, recording: Recording, names: Sequence[str], pace: Pace, speed: float,
            selection: FrameSelection, answer_timeout_s: float, wait_detector_s: float,
            recorded: Answers) -> tuple[int, int, Answers]:
     """Publish the recording; returns (frames sent, frames unanswered in fast pace, the answers heard)."""
@@ -195,7 +194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     started = time.monotonic()
     try:
-        with ToolSession(common) as session:
+        with Node(None, common) as session:
             sent, unanswered, answers = replay(session, recording, names, Pace(args.pace), args.speed,
                                                FrameSelection(args.frames), args.answer_timeout_s,
                                                args.wait_detector_s, recorded)

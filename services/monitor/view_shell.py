@@ -30,12 +30,11 @@ from foxglove.channels import RawImageChannel, SceneUpdateChannel
 
 from common import config, topics
 from common.messages import CameraImage, Direction, LineDetection, VehicleState
-from common.node import setup_logging
+from common.node import Node, setup_logging
 from common.track import Track, TrackError, load_track
 from services.detector.detection import DetectionParams
 from services.detector.settings import DEFAULTS_FILE as DETECTOR_DEFAULTS
 from services.detector.settings import DetectorSettings
-from services.monitor.bus import ToolSession
 from services.monitor.foxglove_bridge import FoxgloveChannels, bgr_image, channel_topic, path_scene, timestamp
 from services.monitor.overlay import draw_overlay, line_mask
 
@@ -172,7 +171,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
-        with ToolSession(common) as session:
+        with Node(None, common) as session:
             for topic in topics.TOPICS:
                 session.subscribe(topic, latest_only=topic is topics.CAMERA_IMAGE)
             view = LiveView(context, common.vehicle_id, track, detection, args.image_hz)
@@ -190,7 +189,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return EXIT_OK
 
 
-def _loop(session: ToolSession, view: LiveView) -> None:
+def _loop(session: Node, view: LiveView) -> None:
     while True:
         received = session.inbox.get(timeout_s=0.2)
         now_ns = time.time_ns()
