@@ -109,3 +109,56 @@ def test_bad_tracker_parameters_are_refused(bad: dict) -> None:
     values = {"kalman_process_var": 1.0, "kalman_measurement_var": 1.0, "max_predict_frames": 1, "max_frame_gap_s": 1.0}
     with pytest.raises(ValueError, match=next(iter(bad))):
         TrackerParams(**{**values, **bad})
+
+
+class FilterpyReference:
+    """The tracker's model as a filterpy KalmanFilter: the reference CentroidTracker's per-axis arithmetic must match."""
+
+    def __init__(self, params: TrackerParams, first: tuple[float, float]) -> None:
+        from filterpy.kalman import KalmanFilter
+
+        from services.detector.tracking import INITIAL_SPEED_STD_PX_S
+
+        self.params = params
+        self.kalman = KalmanFilter(dim_x=4, dim_z=2)
+        self.kalman.x = np.array([[first[0]], [first[1]], [0.0], [0.0]])
+        self.kalman.H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
+        self.kalman.R = np.eye(2) * params.kalman_measurement_var
+        self.kalman.P = np.diag([params.kalman_measurement_var] * 2 + [INITIAL_SPEED_STD_PX_S**2] * 2)
+
+    def step(self, measurement: tuple[float, float] | None, dt_s: float) -> tuple[float, float, float, float]:
+        from filterpy.common import Q_discrete_white_noise
+
+        if dt_s > 0:
+            self.kalman.F = np.array([[1.0, 0.0, dt_s, 0.0], [0.0, 1.0, 0.0, dt_s], [0.0, 0.0, 1.0, 0.0],
+                                      [0.0, 0.0, 0.0, 1.0]])
+            self.kalman.Q = Q_discrete_white_noise(dim=2, dt=dt_s, var=self.params.kalman_process_var, block_size=2,
+                                                   order_by_dim=False)
+            self.kalman.predict()
+        if measurement is not None:
+            self.kalman.update(np.array([[measurement[0]], [measurement[1]]]))
+        return tuple(float(v) for v in self.kalman.x[:, 0])  # type: ignore[return-value]
+
+
+def test_the_per_axis_filter_matches_filterpy_step_by_step() -> None:
+    """Jittered 30 Hz stamps, repeated stamps, skipped frames and misses long enough to lose the track (no gap over
+    max_frame_gap_s, so a new track starts only after a loss)."""
+    rng = np.random.default_rng(11)
+    tracker = CentroidTracker(PARAMS)
+    reference: FilterpyReference | None = None
+    stamp_ns = last_ns = 0
+    for i in range(600):
+        stamp_ns += int(rng.choice([FRAME_NS, FRAME_NS + 1, 0, 2 * FRAME_NS]))
+        seen = (i // 40) % 3 != 2 and rng.random() > 0.15  # every third 40-frame stretch unseen: the track is lost
+        measurement = (float(160 + 60 * math.sin(i / 15) + rng.normal(0, 4)), float(120 + rng.normal(0, 4)))
+        estimate = tracker.update(measurement if seen else None, stamp_ns)
+        if not estimate.found:
+            reference = None
+        elif reference is None:
+            reference = FilterpyReference(PARAMS, measurement)  # a new track starts at its first measurement
+            assert estimate.centroid == pytest.approx(measurement)
+        else:
+            x, y, vx, vy = reference.step(measurement if seen else None, (stamp_ns - last_ns) / 1e9)
+            assert estimate.centroid == pytest.approx((x, y), rel=1e-9, abs=1e-9), f"frame {i}"
+            assert estimate.velocity == pytest.approx((vx, vy), rel=1e-9, abs=1e-7), f"frame {i}"
+        last_ns = stamp_ns
