@@ -18,6 +18,12 @@ launcher says which service died and why (its exit code or signal and the last l
 others and exits 3. A service that refuses its configuration (exit 2) ends the run with exit 2 and its error line.
 Every service's stderr passes through the launcher line by line (so it can quote the last one), except the
 monitor's when the launcher's stderr is a terminal (its status line updates in place there).
+
+With ``--vehicles N`` it flies a fleet: vehicles ``mav0`` .. ``mav{N-1}`` (or ``--id`` as the prefix), each with its
+own camera_sim (its own pybullet world, so they all fly the same route without meeting), detector and navigator;
+the first camera_sim listens on ``--listen``, the others connect to it and listen on loopback ports of their own.
+One monitor follows them all: each vehicle's run folder is ``<run folder>/<id>/`` and the fleet's metrics.json, in
+the run folder, holds every vehicle's metrics and the totals. The exit code is 0 only if every vehicle completed.
 """
 
 from __future__ import annotations
@@ -54,6 +60,8 @@ EXIT_COMPLETED, EXIT_NOT_COMPLETED, EXIT_CONFIG, EXIT_SERVICE_DIED = 0, 1, 2, 3
 DEFAULT_RESTARTS = 3
 RESTARTABLE = ("detector", "navigator")  # the vehicle hovers while they are away; camera_sim is the vehicle itself
 STDERR_TAIL_LINES = 20
+MAX_VEHICLES = 16
+FLEET_ID_PREFIX = "mav"
 
 
 @dataclass(frozen=True)
@@ -64,6 +72,12 @@ class ServiceSpec:
     service: str
     args: tuple[str, ...]
     module: str | None = None
+    vehicle_id: str | None = None  # set for a fleet's per-vehicle services: their names carry it
+
+    @property
+    def name(self) -> str:
+        """The process's name in logs and launch.json: ``detector``, or ``detector/mav1`` in a fleet."""
+        return self.service if self.vehicle_id is None else f"{self.service}/{self.vehicle_id}"
 
     @property
     def argv(self) -> list[str]:
@@ -87,7 +101,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", default="runs", metavar="DIR", help="folder for run folders (default runs)")
     parser.add_argument("--listen", default=DEFAULT_LISTEN, metavar="ENDPOINT",
                         help=f"endpoint camera_sim listens on, for outside tools (default {DEFAULT_LISTEN})")
-    parser.add_argument("--id", dest="vehicle_id", default=topics.DEFAULT_VEHICLE_ID, help="vehicle id (mav0)")
+    parser.add_argument("--id", dest="vehicle_id", default=None,
+                        help=f"vehicle id (default {topics.DEFAULT_VEHICLE_ID}); with --vehicles, the ids' prefix "
+                             f"(default {FLEET_ID_PREFIX}: {FLEET_ID_PREFIX}0, {FLEET_ID_PREFIX}1, ...)")
+    parser.add_argument("--vehicles", type=int, default=1, metavar="N",
+                        help="fly N vehicles at once, each with its own camera_sim, detector and navigator, and one "
+                             f"monitor for all (default 1, at most {MAX_VEHICLES})")
     parser.add_argument("--log-level", type=str.upper, choices=config.LOG_LEVELS, default="INFO")
     parser.add_argument("--view", nargs="?", type=int, const=DEFAULT_VIEW_PORT, default=None, metavar="PORT",
                         help=f"also serve a live view for Foxglove on ws://127.0.0.1:PORT (default {DEFAULT_VIEW_PORT})")
@@ -97,24 +116,47 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def vehicle_ids(args: argparse.Namespace) -> list[str]:
+    """The ids flown: ``--id`` (default mav0) for one vehicle; ``<prefix>0`` .. ``<prefix>{N-1}`` for a fleet."""
+    vehicles = getattr(args, "vehicles", 1)
+    if vehicles == 1:
+        return [args.vehicle_id or topics.DEFAULT_VEHICLE_ID]
+    prefix = args.vehicle_id or FLEET_ID_PREFIX
+    return [f"{prefix}{i}" for i in range(vehicles)]
+
+
 def plan_services(args: argparse.Namespace, run_dir: Path) -> list[ServiceSpec]:
-    """The four processes of one vehicle, wired to each other over loopback."""
+    """The processes of every vehicle and the one monitor, wired to each other over loopback.
+
+    One vehicle: camera_sim, detector, navigator, monitor (names without an id, as ever). A fleet: per vehicle a
+    camera_sim, detector and navigator named ``<service>/<id>``; the first camera_sim listens on ``--listen``, every
+    other process connects there; one monitor follows every id."""
+    ids = vehicle_ids(args)
+    fleet = len(ids) > 1
     connect = ("--connect", args.listen)
     own_port = ("--listen", "tcp/127.0.0.1:0")
-    shared = ("--id", args.vehicle_id, "--log-level", args.log_level)
+    log_level = ("--log-level", args.log_level)
     speed = ("--speed-mps", str(args.speed)) if args.speed is not None else ()
     policy = ("--policy", args.policy) if args.policy is not None else ()
     timeout = ("--timeout-s", str(args.timeout)) if args.timeout is not None else ()
-    specs = [
-        ServiceSpec("camera_sim", (*shared, "--listen", args.listen, "--world", args.world, "--clock", args.clock)),
-        ServiceSpec("detector", (*shared, *connect, *own_port)),
-        ServiceSpec("navigator", (*shared, *connect, *own_port, *speed, *policy)),
-        ServiceSpec("monitor", (*shared, *connect, *own_port, "--world", args.world, "--laps", str(args.laps),
-                                "--run-dir", str(run_dir), *speed, *policy, *timeout)),
-    ]
-    if getattr(args, "view", None) is not None:
-        specs.append(ServiceSpec("view", (*shared, *connect, *own_port, "--world", args.world, "--port",
-                                          str(args.view)), module="services.monitor.view_shell"))
+    specs = []
+    for index, vehicle_id in enumerate(ids):
+        shared = ("--id", vehicle_id, *log_level)
+        tag = vehicle_id if fleet else None
+        sim_endpoints = ("--listen", args.listen) if index == 0 else (*connect, *own_port)
+        specs += [
+            ServiceSpec("camera_sim", (*shared, *sim_endpoints, "--world", args.world, "--clock", args.clock),
+                        vehicle_id=tag),
+            ServiceSpec("detector", (*shared, *connect, *own_port), vehicle_id=tag),
+            ServiceSpec("navigator", (*shared, *connect, *own_port, *speed, *policy), vehicle_id=tag),
+        ]
+    fleet_ids = ("--vehicles", ",".join(ids)) if fleet else ()
+    specs.append(ServiceSpec("monitor", ("--id", ids[0], *log_level, *connect, *own_port, "--world", args.world,
+                                         "--laps", str(args.laps), "--run-dir", str(run_dir), *speed, *policy,
+                                         *timeout, *fleet_ids)))
+    if getattr(args, "view", None) is not None:  # a fleet's view shows its first vehicle
+        specs.append(ServiceSpec("view", ("--id", ids[0], *log_level, *connect, *own_port, "--world", args.world,
+                                          "--port", str(args.view)), module="services.monitor.view_shell"))
     return specs
 
 
@@ -122,7 +164,7 @@ def write_launch_file(run_dir: Path, argv: Sequence[str], specs: Sequence[Servic
     """launch.json in the run folder (which the monitor then fills); a failure costs the report its settings only."""
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
-        info = launch_info(["mavline", "up", *argv], {spec.service: spec.args for spec in specs}, os.environ)
+        info = launch_info(["mavline", "up", *argv], {spec.name: spec.args for spec in specs}, os.environ)
         (run_dir / "launch.json").write_text(json.dumps(info, indent=2) + "\n")
     except (OSError, TypeError, ValueError) as exc:
         log.warning("could not write %s: %s", run_dir / "launch.json", exc)
@@ -187,16 +229,16 @@ class ProcessGroup:
         self._pass_through = set(pass_through)  # services whose stderr stays ours (not piped)
 
     def start(self, spec: ServiceSpec, env: dict[str, str] | None = None) -> None:
-        log.debug("starting %s: %s", spec.service, " ".join(spec.argv))
-        piped = spec.service not in self._pass_through
+        log.debug("starting %s: %s", spec.name, " ".join(spec.argv))
+        piped = spec.name not in self._pass_through
         proc = subprocess.Popen(spec.argv, preexec_fn=_die_with_parent, env=env, stdin=subprocess.DEVNULL,
                                 stderr=subprocess.PIPE if piped else None)
-        self.processes[spec.service] = proc
-        self.starts[spec.service] += 1
+        self.processes[spec.name] = proc
+        self.starts[spec.name] += 1
         if piped:
-            self.tails[spec.service] = StderrTail(proc.stderr)
+            self.tails[spec.name] = StderrTail(proc.stderr)
         else:
-            self.tails.pop(spec.service, None)
+            self.tails.pop(spec.name, None)
 
     def why(self, service: str) -> str:
         """How ``service`` ended and, if it said one, the last line it wrote."""
@@ -268,9 +310,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level, "up")
     problems = []
+    if not 1 <= args.vehicles <= MAX_VEHICLES:
+        problems.append(f"--vehicles {args.vehicles}: expected 1..{MAX_VEHICLES}")
     try:
         load_track(args.world)
-        topics.check_vehicle_id(args.vehicle_id)
+        for vehicle_id in vehicle_ids(args) if not problems else ():
+            topics.check_vehicle_id(vehicle_id)
     except (TrackError, ValueError) as exc:
         problems.append(str(exc))
     if args.speed is not None and not 0 < args.speed <= 2.0:
@@ -302,11 +347,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         for spec in specs:
             group.start(spec)
-        log.info("flying %s (%s clock); run folder %s; live system on %s", args.world, args.clock, run_dir,
-                 args.listen)
+        log.info("flying %s (%s clock)%s; run folder %s; live system on %s", args.world, args.clock,
+                 f" with {args.vehicles} vehicles" if args.vehicles > 1 else "", run_dir, args.listen)
         if args.view is not None:
             log.info("live view on ws://127.0.0.1:%d (Foxglove: Open connection -> Foxglove WebSocket)", args.view)
-        by_name = {spec.service: spec for spec in specs}
+        by_name = {spec.name: spec for spec in specs}
         while True:
             exited = group.exited()
             refused = [name for name, code in exited.items() if code == EXIT_CONFIG]
@@ -317,12 +362,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 break
             for name, code in exited.items():
                 restarts_done = group.starts[name] - 1
-                if name in RESTARTABLE and restarts_done < args.restarts:
+                restartable = by_name[name].service in RESTARTABLE
+                if restartable and restarts_done < args.restarts:
                     log.warning("%s %s: starting it again (restart %d of %d)", name, group.why(name),
                                 restarts_done + 1, args.restarts)
                     group.start(by_name[name])
                     continue
-                if name in RESTARTABLE:
+                if restartable:
                     log.error("%s keeps crashing: it died %d times, the last time it %s; stopping the others", name,
                               group.starts[name], group.why(name))
                 else:
@@ -344,7 +390,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (OSError, json.JSONDecodeError) as exc:
         log.error("no readable %s (%s): the monitor %s", metrics_file, exc, group.why("monitor"))
         return EXIT_SERVICE_DIED
-    log.info("%s", summarise(metrics))
+    for vehicle_id, vehicle_metrics in metrics.get("vehicles", {}).items():  # a fleet: one line per vehicle
+        log.info("%s: %s", vehicle_id, summarise(vehicle_metrics))
+    if "vehicles" in metrics:
+        totals = metrics.get("totals", {})
+        log.info("fleet: %s of %s vehicles completed; camera fps in all %.1f", metrics.get("completed_count"),
+                 metrics.get("vehicle_count"), totals.get("camera_fps_mean") or 0.0)
+    else:
+        log.info("%s", summarise(metrics))
     log.info("run folder: %s", run_dir)
     return EXIT_COMPLETED if metrics.get("completed") and not metrics.get("crashed") else EXIT_NOT_COMPLETED
 

@@ -37,6 +37,8 @@ def test_unknown_command_is_exit_2() -> None:
         (["--laps", "0"], "--laps 0"),
         (["--timeout", "0"], "--timeout 0.0"),
         (["--id", "a/b"], "vehicle id"),
+        (["--vehicles", "0"], "--vehicles 0"),
+        (["--vehicles", "2", "--id", "a b"], "vehicle id"),
     ],
 )
 def test_up_rejects_bad_options_with_one_line(args: list[str], message: str) -> None:
@@ -63,3 +65,27 @@ def test_plan_wires_every_service_to_the_listener() -> None:
         args_of = plan[name].args
         assert args_of[args_of.index("--connect") + 1] == launcher.DEFAULT_LISTEN
     assert "0.1" in plan["navigator"].args and "0.1" in plan["monitor"].args
+
+
+def test_fleet_plan_gives_each_vehicle_its_own_services_and_one_monitor() -> None:
+    args = launcher.build_parser().parse_args(["--vehicles", "3", "--clock", "lockstep"])
+    plan = {spec.name: spec for spec in launcher.plan_services(args, run_dir=Path("r"))}
+    assert set(plan) == {f"{service}/mav{i}" for service in ("camera_sim", "detector", "navigator")
+                         for i in range(3)} | {"monitor"}
+    for name, spec in plan.items():
+        if name != "monitor":
+            assert spec.args[spec.args.index("--id") + 1] == name.split("/")[1]
+    first_sim = plan["camera_sim/mav0"].args
+    assert first_sim[first_sim.index("--listen") + 1] == launcher.DEFAULT_LISTEN
+    for i in (1, 2):  # the other simulators join the first one's network on ports of their own
+        sim = plan[f"camera_sim/mav{i}"].args
+        assert sim[sim.index("--connect") + 1] == launcher.DEFAULT_LISTEN
+        assert sim[sim.index("--listen") + 1] == "tcp/127.0.0.1:0"
+    monitor = plan["monitor"].args
+    assert monitor[monitor.index("--vehicles") + 1] == "mav0,mav1,mav2"
+
+
+def test_fleet_ids_take_the_id_as_prefix() -> None:
+    args = launcher.build_parser().parse_args(["--vehicles", "2", "--id", "drone"])
+    assert launcher.vehicle_ids(args) == ["drone0", "drone1"]
+    assert launcher.vehicle_ids(launcher.build_parser().parse_args([])) == ["mav0"]

@@ -71,6 +71,16 @@ def _json_safe(value: Any) -> Any:
     return value
 
 
+def write_json(folder: Path, name: str, data: dict[str, Any]) -> Path:
+    """``folder/name`` as strict JSON, replaced atomically (written beside, then renamed)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    target = folder / name
+    partial = folder / f"{name}.tmp"
+    partial.write_text(json.dumps(_json_safe(data), indent=2, allow_nan=False) + "\n")
+    os.replace(partial, target)
+    return target
+
+
 class RunFolder:
     """Writes one run folder: state.csv, line.csv, rates.csv and metrics.json.
 
@@ -128,11 +138,7 @@ class RunFolder:
 
     def write_json(self, name: str, data: dict[str, Any]) -> Path:
         """``name`` as strict JSON, replaced atomically (written beside, then renamed)."""
-        target = self.path / name
-        partial = self.path / f"{name}.tmp"
-        partial.write_text(json.dumps(_json_safe(data), indent=2, allow_nan=False) + "\n")
-        os.replace(partial, target)
-        return target
+        return write_json(self.path, name, data)
 
     def copy_track(self, track_file: Path) -> Path:
         target = self.path / "track.json"

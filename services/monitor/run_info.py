@@ -95,12 +95,13 @@ def launch_info(command: Sequence[str], services: Mapping[str, Sequence[str]], e
     """The contents of launch.json: the command, and per service its arguments and effective settings (or why
     they could not be worked out)."""
     entries: dict[str, Any] = {}
-    for service, argv in services.items():
+    for name, argv in services.items():
+        service = name.partition("/")[0]  # a fleet's processes are named <service>/<vehicle id>
         entry: dict[str, Any] = {"argv": list(argv)}
         if service in SETTINGS_CLASSES:
             try:
                 entry["settings"] = effective_settings(service, argv, env)
             except (config.ConfigError, ValueError) as exc:
                 entry["error"] = str(exc)
-        entries[service] = entry
+        entries[name] = entry
     return {"format": LAUNCH_FORMAT, "command": list(command), "python": sys.executable, "services": entries}

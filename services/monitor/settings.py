@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from common import topics
 from common.messages import VelocityCommand
 from common.track import load_track
 from services.navigator.settings import Policy
@@ -45,6 +46,9 @@ class MonitorSettings:
         "help": "MCAP chunk compression: zstd, lz4 or none"})
     report: bool = field(default=True, metadata={
         "help": "write the figures and report.html into the run folder at the end of the run"})
+    vehicles: tuple[str, ...] | None = field(default=None, metadata={
+        "help": "ids of every vehicle of a fleet to follow in this one monitor (mavline up --vehicles N), each in "
+                "<run folder>/<id>/, with fleet totals in <run folder>/metrics.json; none: only --id"})
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad setting (a world that does not load is one)."""
@@ -68,6 +72,11 @@ class MonitorSettings:
         if self.record_compression not in RECORD_COMPRESSIONS:
             raise ValueError(f"record_compression {self.record_compression!r}: choose one of "
                              f"{', '.join(RECORD_COMPRESSIONS)}")
+        if self.vehicles is not None:
+            for vehicle_id in self.vehicles:
+                topics.check_vehicle_id(vehicle_id)
+            if len(set(self.vehicles)) != len(self.vehicles):
+                raise ValueError(f"vehicles {','.join(self.vehicles)}: an id appears twice")
         for name in ("target_altitude_m", "rate_window_s", "land_grace_s", "status_interval_s"):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"{name} {getattr(self, name)}: must be > 0")

@@ -27,6 +27,7 @@ plus the connection flags of common/config.py. See docs/monitor.md.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import sys
 import time
@@ -37,18 +38,19 @@ from typing import Any
 
 from common import topics
 from common.config import ConfigError
-from common.messages import (CameraImage, Direction, FlightRequest, LineDetection, MonitorStats, Phase, Request,
-                             VehicleState, VelocityCommand)
-from common.node import Node, Publisher, Received, service_main
+from common.freshness import Presence, SequenceGuard
+from common.messages import (CameraImage, Direction, FlightRequest, LineDetection, Message, MessageError, MonitorStats,
+                             Phase, Request, VehicleState, VelocityCommand)
+from common.node import InvalidCounter, Node, Publisher, Received, service_main
 from common.track import RouteFollower, Track, load_track, resolve_world
 from services.monitor.progress import bar
 from services.monitor.rates import NS_PER_S, TopicRates
-from services.monitor.record import RunFolder, auto_run_dir
+from services.monitor.record import RunFolder, auto_run_dir, write_json
 from services.monitor.recording import McapRecorder
 from services.monitor.run_info import run_info
 from services.monitor.settings import MonitorSettings
 from services.monitor.snapshot import FrameChooser
-from services.monitor.stats import FlightStats, FrameLog, FrameRecord, RunEnd, progress_pct
+from services.monitor.stats import FlightStats, FrameLog, FrameRecord, RunEnd, fleet_metrics, progress_pct
 
 log = logging.getLogger(__name__)
 
@@ -62,10 +64,23 @@ MCAP_FILE = "flight.mcap"
 
 
 class MonitorLoop:
-    """The monitor's state for one run: routes each message to the core pieces and their results to the outputs."""
+    """The monitor's state for one run of one vehicle: routes each message to the core pieces and their results to
+    the outputs.
 
-    def __init__(self, node: Node, settings: MonitorSettings, track: Track, start_wall_ns: int) -> None:
+    ``vehicle_id`` None: the node's own vehicle, and the node's sequence guard, presence and invalid counts. A fleet
+    monitor (:func:`run_fleet`) runs one loop per vehicle, each with its own (two vehicles' seqs are unrelated), and
+    logs each vehicle's status line with its id instead of updating a terminal line in place.
+    """
+
+    def __init__(self, node: Node, settings: MonitorSettings, track: Track, start_wall_ns: int,
+                 vehicle_id: str | None = None) -> None:
         self.node = node
+        self.vehicle_id = node.vehicle_id if vehicle_id is None else vehicle_id
+        in_fleet = vehicle_id is not None
+        self.sequences = SequenceGuard() if in_fleet else node.sequences
+        self.presence = Presence("monitor") if in_fleet else node.presence
+        self.invalid = InvalidCounter() if in_fleet else node.invalid
+        self._status_prefix = f"{self.vehicle_id}: " if in_fleet else ""
         self.settings = settings
         self.track = track
         self.start_wall_ns = start_wall_ns
@@ -83,7 +98,7 @@ class MonitorLoop:
                                                                                self.started_utc)
         try:
             self.folder = RunFolder(run_dir, self.rates.names, start_wall_ns)
-            self.recorder = McapRecorder(run_dir / MCAP_FILE, node.vehicle_id, track, settings.record_every_nth_frame,
+            self.recorder = McapRecorder(run_dir / MCAP_FILE, self.vehicle_id, track, settings.record_every_nth_frame,
                                          settings.record_compression) if settings.record_mcap else None
         except OSError as exc:
             raise ConfigError(f"run folder {run_dir}: cannot write ({exc.strerror or exc})") from None
@@ -91,8 +106,9 @@ class MonitorLoop:
         self._epoch_minus_wall_ns = time.time_ns() - time.monotonic_ns()
         self.frame_chooser = FrameChooser()
         self.camera: dict[str, Any] | None = None  # the camera as the first frame describes it, for run.json
-        self.stats_pub: Publisher = node.publisher(topics.STATS)
-        self.request_pub: Publisher = node.publisher(topics.REQUEST)
+        assert node.session is not None, "use Node as a context manager"
+        self.stats_pub = Publisher(node.session, topics.STATS, self.vehicle_id, reliable=True)
+        self.request_pub = Publisher(node.session, topics.REQUEST, self.vehicle_id, reliable=True)
         self.sim_now_ns = 0  # the newest stamp on any topic: the sim clock as far as the monitor knows
         self.last_state: VehicleState | None = None
         self.progress_m = 0.0
@@ -100,8 +116,9 @@ class MonitorLoop:
         self.land_requests: list[dict[str, Any]] = []
         self.services_seen: set[str] = set()
         self.finished = False
+        self.last_metrics: dict[str, Any] = {}  # what finish() wrote to metrics.json
         self._request_seq = 0
-        self._tty = sys.stderr.isatty()
+        self._tty = sys.stderr.isatty() and not in_fleet
         self._next_status_log_ns = start_wall_ns
         log.info("run folder %s; route %s: %.2f m, %s", run_dir, track.name, route.length_m,
                  f"closed, {self.run_end.laps} lap(s)" if route.closed else "open")
@@ -109,11 +126,13 @@ class MonitorLoop:
     # -- inputs -----------------------------------------------------------------------------------------------
     def on_received(self, received: Received, wall_ns: int) -> None:
         if received.name == ALIVE:
-            self.node.presence_change(received)  # a service that comes back: its streams from seq 0 again
+            change = self.presence.update(received.key, received.payload == b"+")
+            if change is not None and change.up:
+                self.sequences.forget_publisher(change.service)  # a service that comes back: seq 0 again
             self._on_alive(received.key, received.payload == b"+")
             return
         topic = topics.BY_NAME[received.name]
-        message = self.node.decode_new(topic, received)  # invalid messages and replays: dropped and counted
+        message = self._decode_new(topic, received)  # invalid messages and replays: dropped and counted
         if message is None:
             return
         self.rates.add(topic.name, wall_ns, message.stamp_ns)
@@ -139,10 +158,23 @@ class MonitorLoop:
         elif isinstance(message, VelocityCommand):
             self.frames.add_cmd(message, wall_ns)
         elif isinstance(message, FlightRequest):
-            log.info("land requested: %s (sim %.2f s)", message.reason, message.stamp_ns / NS_PER_S)
+            log.info("%sland requested: %s (sim %.2f s)", self._status_prefix, message.reason, message.stamp_ns / NS_PER_S)
             self.land_requests.append({"sim_s": message.stamp_ns / NS_PER_S, "reason": message.reason})
         for record in self.frames.pop_finished(wall_ns):
             self._on_frame_record(record)
+
+    def _decode_new(self, topic: topics.Topic, received: Received) -> Message | None:
+        """As ``Node.decode_new``, with this loop's sequence guard and invalid counts."""
+        try:
+            message = topic.message.decode(received.payload)
+        except MessageError as exc:
+            self.invalid.record(topic.name, exc)
+            return None
+        reason = self.sequences.stale_reason(topic, getattr(message, "seq", 0))
+        if reason is not None:
+            self.invalid.record(topic.name, MessageError(f"{topic.message.__name__}: {reason}"))
+            return None
+        return message
 
     def _record(self, message: Any, wall_ns: int) -> None:
         if self.recorder is None:
@@ -157,7 +189,7 @@ class MonitorLoop:
         service = key.rsplit("/", 1)[-1]
         if appeared:
             self.services_seen.add(service)
-        log.info("%s %s", service, "is up" if appeared else "went away")
+        log.info("%s%s %s", self._status_prefix, service, "is up" if appeared else "went away")
 
     def _on_state(self, state: VehicleState, wall_ns: int) -> None:
         if self.last_state is not None and state.stamp_ns < self.last_state.stamp_ns:
@@ -167,7 +199,7 @@ class MonitorLoop:
                         "the start", self.last_state.stamp_ns / NS_PER_S, state.stamp_ns / NS_PER_S)
             self.follower = RouteFollower(self.track.route)
         if self.last_state is None or state.phase != self.last_state.phase:
-            log.info("phase %s (sim %.2f s)", state.phase, state.stamp_ns / NS_PER_S)
+            log.info("%sphase %s (sim %.2f s)", self._status_prefix, state.phase, state.stamp_ns / NS_PER_S)
         self.last_state = state
         self.progress_m, self.xte_m = self.follower.update(state.position[:2])
         self.flight.add_state(state.stamp_ns, state.phase, state.position[2], self.xte_m, wall_ns)
@@ -194,7 +226,7 @@ class MonitorLoop:
             progress_m=self.progress_m,
             progress_pct=progress_pct(self.progress_m, self.run_end.target_m),
             phase=self.phase.value if self.phase is not None else "unknown",
-            invalid=dict(self.node.invalid.counts),
+            invalid=dict(self.invalid.counts),
         ))
         if self.finished:
             return
@@ -213,7 +245,7 @@ class MonitorLoop:
     def _status(self, wall_ns: int, camera_fps: float) -> None:
         state = self.last_state
         if state is None:
-            line = f"waiting for {topics.STATE.key(self.node.vehicle_id)}"
+            line = f"waiting for {topics.STATE.key(self.vehicle_id)}"
         else:
             xte = "n/a" if self.xte_m is None else f"{self.xte_m:.3f} m"
             pct = progress_pct(self.progress_m, self.run_end.target_m)
@@ -224,14 +256,14 @@ class MonitorLoop:
             sys.stderr.write(f"\r{line}\x1b[K")
             sys.stderr.flush()
         elif wall_ns >= self._next_status_log_ns:
-            log.info("%s", line)
+            log.info("%s%s", self._status_prefix, line)
             self._next_status_log_ns = wall_ns + round(self.settings.status_interval_s * NS_PER_S)
 
     # -- outputs ------------------------------------------------------------------------------------------------
     def _request_landing(self, reason: str, stamp_ns: int) -> None:
         self.request_pub.put(FlightRequest(self._request_seq, stamp_ns, Request.LAND, reason))
         self._request_seq += 1
-        log.info("asking the vehicle to land: %s", reason)
+        log.info("%sasking the vehicle to land: %s", self._status_prefix, reason)
 
     def finish(self, wall_ns: int) -> Path:
         """Complete the run folder (called once: at the end of the flight, or when the monitor stops)."""
@@ -246,12 +278,13 @@ class MonitorLoop:
             metrics["recording"] = recorded.as_metrics()
             log.info("recorded %d frames (%.3f ms each on average) in %s", recorded.frames_written,
                      recorded.write_ms_per_frame_mean or 0.0, recorded.path)
+        self.last_metrics = metrics
         path = self.folder.write_metrics(metrics)
         self.folder.close()
         self.finished = True
         if self._tty:
             sys.stderr.write("\n")
-        log.info("run %s (%s): %.1f %% of the route; metrics in %s", self.run_end.end_reason,
+        log.info("%srun %s (%s): %.1f %% of the route; metrics in %s", self._status_prefix, self.run_end.end_reason,
                  "completed" if self.run_end.completed else "not completed", self.run_end.completion_pct, path)
         self._write_evidence(metrics)
         return path
@@ -259,7 +292,7 @@ class MonitorLoop:
     def _write_evidence(self, metrics: dict[str, Any]) -> None:
         """run.json, track.json, frame.png and the report: after metrics.json, and never a reason to fail the run."""
         try:
-            self.folder.write_json("run.json", run_info(self.node.vehicle_id, self.settings.world, self.track.name,
+            self.folder.write_json("run.json", run_info(self.vehicle_id, self.settings.world, self.track.name,
                                                         metrics["started_utc"], self.settings, self.camera))
             self.folder.copy_track(resolve_world(self.settings.world))
             if self.frame_chooser.best is not None:
@@ -299,7 +332,7 @@ class MonitorLoop:
             "crashed": run_end.crashed,
             **self.flight.metrics(),
             "monitor_wall_time_s": (wall_ns - self.start_wall_ns) / NS_PER_S,
-            "invalid": dict(self.node.invalid.counts),
+            "invalid": dict(self.invalid.counts),
             "land_requests": self.land_requests,
             "services_seen": sorted(self.services_seen),
         }
@@ -321,6 +354,8 @@ class MonitorLoop:
 
 
 def run(node: Node, settings: MonitorSettings) -> int:
+    if settings.vehicles is not None and tuple(settings.vehicles) != (node.vehicle_id,):
+        return run_fleet(node, settings, settings.vehicles)
     track = load_track(settings.world)
     start_wall_ns = time.monotonic_ns()
     for topic in topics.TOPICS:
@@ -350,6 +385,69 @@ def run(node: Node, settings: MonitorSettings) -> int:
         if not loop.finished:
             loop.finish(time.monotonic_ns())  # stopped before the flight ended: still leave metrics.json
     return 0 if loop.run_end.completed else 1
+
+
+def run_fleet(node: Node, settings: MonitorSettings, vehicle_ids: Sequence[str]) -> int:
+    """Follow every vehicle of a fleet in one process: one :class:`MonitorLoop` per vehicle (its own run folder
+    ``<run folder>/<id>/``, the single-vehicle format), and the fleet's ``metrics.json`` in the run folder once every
+    vehicle's run has ended. Exit code 0 when every vehicle completed, else 1."""
+    track = load_track(settings.world)
+    start_wall_ns = time.monotonic_ns()
+    for topic in topics.TOPICS:  # every vehicle's messages, told apart by the id in their key
+        node.subscribe_key(topic.name, f"mav/*/{topic.suffix}")
+    node.subscribe_liveliness(ALIVE, topics.alive_pattern("*"))
+    base = Path(settings.run_dir) if settings.run_dir else auto_run_dir(settings.out_dir, settings.world,
+                                                                        datetime.now(timezone.utc))
+    loops = {vehicle_id: MonitorLoop(node, dataclasses.replace(settings, run_dir=str(base / vehicle_id)), track,
+                                     start_wall_ns, vehicle_id=vehicle_id)
+             for vehicle_id in vehicle_ids}
+    assert node.session is not None, "use Node as a context manager"
+    # The node's own token covers its --id; each other vehicle's services see their monitor come and go as well.
+    tokens = [node.session.liveliness().declare_token(topics.alive_key(vehicle_id, "monitor"))
+              for vehicle_id in loops if vehicle_id != node.vehicle_id]
+    log.info("following %d vehicles (%s); fleet metrics in %s", len(loops), ", ".join(loops), base / "metrics.json")
+    next_tick_ns = start_wall_ns + TICK_NS
+
+    def finish_fleet(now_ns: int) -> bool:
+        for loop in loops.values():
+            if not loop.finished:
+                loop.finish(now_ns)
+        per_vehicle = {vehicle_id: loop.last_metrics for vehicle_id, loop in loops.items()}
+        metrics = fleet_metrics(settings.world, per_vehicle, (now_ns - start_wall_ns) / NS_PER_S)
+        write_json(base, "metrics.json", metrics)
+        log.info("fleet: %d of %d vehicles completed; metrics in %s", metrics["completed_count"], len(loops),
+                 base / "metrics.json")
+        return bool(metrics["completed"])
+
+    try:
+        while node.running:
+            due = [loop.finish_due_ns for loop in loops.values() if loop.finish_due_ns is not None]
+            wake_ns = min([next_tick_ns, *due])
+            received = node.inbox.get(timeout_s=max(0.0, (wake_ns - time.monotonic_ns()) / NS_PER_S))
+            now_ns = time.monotonic_ns()
+            if received is not None:
+                loop = loops.get(topics.vehicle_of(received.key) or "")
+                if loop is not None:  # another vehicle on the same network, not ours: ignored
+                    loop.on_received(received, received.arrived_ns)
+            if now_ns >= next_tick_ns:
+                for loop in loops.values():
+                    loop.tick(now_ns)
+                next_tick_ns += TICK_NS
+                if next_tick_ns <= now_ns:
+                    next_tick_ns = now_ns + TICK_NS
+            for loop in loops.values():
+                finish_due_ns = loop.finish_due_ns
+                if finish_due_ns is not None and now_ns >= finish_due_ns:
+                    loop.finish(now_ns)
+            if settings.exit_on_end and all(loop.finished for loop in loops.values()):
+                return 0 if finish_fleet(now_ns) else 1
+    except BaseException:
+        finish_fleet(time.monotonic_ns())  # stopped before every flight ended: still leave every metrics.json
+        raise
+    finally:
+        for token in tokens:
+            token.undeclare()
+    return 0 if finish_fleet(time.monotonic_ns()) else 1
 
 
 def main(argv: Sequence[str] | None = None) -> int:

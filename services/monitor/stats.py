@@ -412,3 +412,44 @@ def progress_pct(progress_m: float, target_m: float) -> float:
     """Progress as a percentage of the run's target distance, 0..100."""
     return max(0.0, min(100.0, 100.0 * progress_m / target_m)) if target_m > 0 else 0.0
 
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# A fleet: several vehicles followed by one monitor
+
+FLEET_FORMAT = "mavline-fleet-metrics/1"
+
+
+def fleet_metrics(world: str, per_vehicle: dict[str, dict[str, Any]], monitor_wall_time_s: float) -> dict[str, Any]:
+    """The fleet's metrics.json: every vehicle's own metrics (the single-vehicle format) and the totals.
+
+    Rates add up across vehicles (each vehicle's mean over its own FOLLOW samples); ``completed`` needs every vehicle
+    completed, ``crashed`` any vehicle crashed.
+    """
+    def total(key: str) -> float | None:
+        values = [m.get(key) for m in per_vehicle.values()]
+        return None if any(v is None for v in values) or not values else float(sum(values))
+
+    def rate_total(topic: str) -> float | None:
+        values = [m.get("rates_mean_hz", {}).get(topic) for m in per_vehicle.values()]
+        return None if any(v is None for v in values) or not values else float(sum(values))
+
+    factors = [m.get("realtime_factor") for m in per_vehicle.values()]
+    return {
+        "format": FLEET_FORMAT,
+        "world": world,
+        "vehicle_ids": list(per_vehicle),
+        "vehicle_count": len(per_vehicle),
+        "completed": bool(per_vehicle) and all(m.get("completed") for m in per_vehicle.values()),
+        "completed_count": sum(1 for m in per_vehicle.values() if m.get("completed")),
+        "crashed": any(m.get("crashed") for m in per_vehicle.values()),
+        "monitor_wall_time_s": monitor_wall_time_s,
+        "totals": {
+            "camera_frames": total("camera_frames"),
+            "camera_fps_mean": total("camera_fps_mean"),
+            "line_hz_mean": rate_total("line"),
+            "cmd_vel_hz_mean": rate_total("cmd_vel"),
+            "realtime_factor_min": min((f for f in factors if f is not None), default=None),
+        },
+        "vehicles": per_vehicle,
+    }

@@ -276,3 +276,21 @@ def test_settings_from_the_environment() -> None:
     env = {"MAVLINE_MONITOR_TIMEOUT_S": "120", "MAVLINE_MONITOR_EXIT_ON_END": "false", "MAVLINE_MONITOR_RUN_DIR": "x"}
     settings = config.load_settings(MonitorSettings, "monitor", env=env, defaults_file=DEFAULTS)
     assert (settings.timeout_s, settings.exit_on_end, settings.run_dir) == (120.0, False, "x")
+
+
+def test_fleet_metrics_add_up_the_vehicles() -> None:
+    from services.monitor.stats import FLEET_FORMAT, fleet_metrics
+
+    one = {"completed": True, "crashed": False, "camera_frames": 900, "camera_fps_mean": 30.0,
+           "rates_mean_hz": {"line": 29.5, "cmd_vel": 30.0}, "realtime_factor": 1.0}
+    two = {**one, "completed": False, "camera_fps_mean": 25.0, "rates_mean_hz": {"line": 24.0, "cmd_vel": 25.0},
+           "realtime_factor": 0.8}
+    metrics = fleet_metrics("env1", {"mav0": one, "mav1": two}, 12.5)
+    assert metrics["format"] == FLEET_FORMAT and metrics["vehicle_ids"] == ["mav0", "mav1"]
+    assert not metrics["completed"] and metrics["completed_count"] == 1 and not metrics["crashed"]
+    assert metrics["totals"]["camera_fps_mean"] == pytest.approx(55.0)
+    assert metrics["totals"]["line_hz_mean"] == pytest.approx(53.5)
+    assert metrics["totals"]["camera_frames"] == 1800
+    assert metrics["totals"]["realtime_factor_min"] == pytest.approx(0.8)
+    assert metrics["vehicles"]["mav1"] is two
+    assert fleet_metrics("env1", {"mav0": one}, 1.0)["completed"]
