@@ -1,20 +1,18 @@
-"""Kalman filtering of the line's centroid across frames, with dt taken from the frames' own stamps.
+"""Kalman filtering of the line's centroid across frames (filterpy), with dt taken from the frames' own stamps.
 
 State (cx, cy, vx, vy): centroid in pixels (image frame, x right, y down) and its velocity in pixels per second,
-with a constant-velocity model driven by white acceleration noise (filterpy's ``Q_discrete_white_noise``).
+with a constant-velocity model driven by white acceleration noise (``filterpy.common.Q_discrete_white_noise``).
 Measurements are raw centroids (cx, cy) in pixels. A frame without a measurement only predicts; after
 ``max_predict_frames`` such frames in a row the track is lost and the filter restarts at the next measurement.
-
-The equations are filterpy's ``KalmanFilter.predict`` and ``update`` (Joseph-form covariance update), written out
-for this model: the two axes are independent (diagonal initial P and R, Q block-diagonal per axis) and, measured at
-the same instants, share one 2 x 2 covariance, so a frame costs a few float operations instead of about 80 us of
-small-matrix numpy calls (the filter was the detector's dearest stage after Hough). The tests check it against
-``filterpy.kalman.KalmanFilter`` step by step.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import KalmanFilter
 
 NS_PER_S = 1_000_000_000
 # A new track knows its position from the first measurement but nothing of its velocity: start the velocity at 0
@@ -61,47 +59,29 @@ class TrackEstimate:
 LOST = TrackEstimate(found=False, centroid=None, velocity=None, measured=False, missed_frames=0)
 
 
-@dataclass
-class AxisState:
-    """One axis of the filter's state: position (px) and velocity (px/s)."""
-
-    position_px: float
-    velocity_px_s: float
-
-
-@dataclass
-class AxisCovariance:
-    """The 2 x 2 covariance of (position, velocity) shared by both axes: p_pp px^2, p_pv px^2/s, p_vv px^2/s^2."""
-
-    p_pp: float
-    p_pv: float
-    p_vv: float
-
-
 class CentroidTracker:
     """Constant-velocity Kalman filter over the line centroid; call ``update`` once per frame, in stamp order."""
 
     def __init__(self, params: TrackerParams) -> None:
         self.params = params
-        self._axes: tuple[AxisState, AxisState] | None = None  # None: no track
-        self._covariance = AxisCovariance(0.0, 0.0, 0.0)
+        self._filter: KalmanFilter | None = None
         self._last_stamp_ns = 0
         self._missed_frames = 0
 
     def reset(self) -> None:
         """Forget the track; the next measurement starts a new one."""
-        self._axes = None
+        self._filter = None
         self._missed_frames = 0
 
     def update(self, measurement: tuple[float, float] | None, stamp_ns: int) -> TrackEstimate:
         """Advance to ``stamp_ns`` (the frame's capture time) and fold in the measured (cx, cy), if any."""
         dt_s = (stamp_ns - self._last_stamp_ns) / NS_PER_S
-        if self._axes is not None and not 0 <= dt_s <= self.params.max_frame_gap_s:
+        if self._filter is not None and not 0 <= dt_s <= self.params.max_frame_gap_s:
             self.reset()
-        if self._axes is None:
+        if self._filter is None:
             if measurement is None:
                 return LOST
-            self._start(measurement)
+            self._filter = self._new_filter(measurement)
             self._last_stamp_ns = stamp_ns
             return self._estimate(measured=True)
 
@@ -114,49 +94,39 @@ class CentroidTracker:
                 self.reset()
                 return LOST
             return self._estimate(measured=False)
-        self._correct(measurement)
+        self._filter.update(np.array([[measurement[0]], [measurement[1]]]))
         self._missed_frames = 0
         return self._estimate(measured=True)
 
     # -------------------------------------------------------------------------------------------------------------
-    def _start(self, measurement: tuple[float, float]) -> None:
-        self._axes = (AxisState(float(measurement[0]), 0.0), AxisState(float(measurement[1]), 0.0))
-        self._covariance = AxisCovariance(self.params.kalman_measurement_var, 0.0, INITIAL_SPEED_STD_PX_S**2)
+    def _new_filter(self, measurement: tuple[float, float]) -> KalmanFilter:
+        kalman = KalmanFilter(dim_x=4, dim_z=2)
+        kalman.x = np.array([[measurement[0]], [measurement[1]], [0.0], [0.0]])
+        kalman.H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
+        kalman.R = np.eye(2) * self.params.kalman_measurement_var
+        speed_var = INITIAL_SPEED_STD_PX_S**2
+        kalman.P = np.diag([self.params.kalman_measurement_var] * 2 + [speed_var] * 2)
         self._missed_frames = 0
+        return kalman
 
     def _predict(self, dt_s: float) -> None:
-        """x = F x, P = F P F^T + Q, with F = [[1, dt], [0, 1]] and Q = var [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]."""
-        assert self._axes is not None
-        for axis in self._axes:
-            axis.position_px += dt_s * axis.velocity_px_s
-        c, var = self._covariance, self.params.kalman_process_var
-        dt2 = dt_s * dt_s
-        c.p_pp, c.p_pv, c.p_vv = (c.p_pp + 2.0 * dt_s * c.p_pv + dt2 * c.p_vv + 0.25 * dt2 * dt2 * var,
-                                  c.p_pv + dt_s * c.p_vv + 0.5 * dt2 * dt_s * var,
-                                  c.p_vv + dt2 * var)
-
-    def _correct(self, measurement: tuple[float, float]) -> None:
-        """The update with H = [1, 0]: gain K = P H^T / (H P H^T + R), Joseph form P = (I-KH) P (I-KH)^T + K R K^T."""
-        assert self._axes is not None
-        c, r = self._covariance, self.params.kalman_measurement_var
-        innovation_var = c.p_pp + r
-        k_p, k_v = c.p_pp / innovation_var, c.p_pv / innovation_var
-        for axis, z in zip(self._axes, measurement):
-            residual = float(z) - axis.position_px
-            axis.position_px += k_p * residual
-            axis.velocity_px_s += k_v * residual
-        a, b = 1.0 - k_p, -k_v  # I - K H = [[a, 0], [b, 1]]
-        c.p_pp, c.p_pv, c.p_vv = (a * a * c.p_pp + r * k_p * k_p,
-                                  a * (b * c.p_pp + c.p_pv) + r * k_p * k_v,
-                                  b * b * c.p_pp + 2.0 * b * c.p_pv + c.p_vv + r * k_v * k_v)
+        assert self._filter is not None
+        self._filter.F = np.array(
+            [[1.0, 0.0, dt_s, 0.0], [0.0, 1.0, 0.0, dt_s], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+        )
+        # order_by_dim=False matches the state order (cx, cy, vx, vy) rather than (cx, vx, cy, vy).
+        self._filter.Q = Q_discrete_white_noise(
+            dim=2, dt=dt_s, var=self.params.kalman_process_var, block_size=2, order_by_dim=False
+        )
+        self._filter.predict()
 
     def _estimate(self, measured: bool) -> TrackEstimate:
-        assert self._axes is not None
-        x, y = self._axes
+        assert self._filter is not None
+        state = self._filter.x[:, 0]
         return TrackEstimate(
             found=True,
-            centroid=(x.position_px, y.position_px),
-            velocity=(x.velocity_px_s, y.velocity_px_s),
+            centroid=(float(state[0]), float(state[1])),
+            velocity=(float(state[2]), float(state[3])),
             measured=measured,
             missed_frames=self._missed_frames,
         )
