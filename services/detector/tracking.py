@@ -8,6 +8,7 @@ Measurements are raw centroids (cx, cy) in pixels. A frame without a measurement
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,6 +58,21 @@ class TrackEstimate:
 
 
 LOST = TrackEstimate(found=False, centroid=None, velocity=None, measured=False, missed_frames=0)
+
+
+@functools.lru_cache(maxsize=16)
+def motion_model(dt_s: float, process_var: float) -> tuple[np.ndarray, np.ndarray]:
+    """F and Q (both (4, 4), read-only) of the constant-velocity model over ``dt_s`` for state (cx, cy, vx, vy).
+
+    Cached: frames come at a steady rate, so a stream needs only one or two dt values (8 physics ticks are
+    33333333 or 33333334 ns), and building Q with ``Q_discrete_white_noise`` cost about 17 us of a 50 us filter step.
+    """
+    transition = np.array([[1.0, 0.0, dt_s, 0.0], [0.0, 1.0, 0.0, dt_s], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+    # order_by_dim=False matches the state order (cx, cy, vx, vy) rather than (cx, vx, cy, vy).
+    noise = Q_discrete_white_noise(dim=2, dt=dt_s, var=process_var, block_size=2, order_by_dim=False)
+    transition.setflags(write=False)  # shared by every tracker and frame with this dt
+    noise.setflags(write=False)
+    return transition, noise
 
 
 class CentroidTracker:
@@ -111,13 +127,7 @@ class CentroidTracker:
 
     def _predict(self, dt_s: float) -> None:
         assert self._filter is not None
-        self._filter.F = np.array(
-            [[1.0, 0.0, dt_s, 0.0], [0.0, 1.0, 0.0, dt_s], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
-        )
-        # order_by_dim=False matches the state order (cx, cy, vx, vy) rather than (cx, vx, cy, vy).
-        self._filter.Q = Q_discrete_white_noise(
-            dim=2, dt=dt_s, var=self.params.kalman_process_var, block_size=2, order_by_dim=False
-        )
+        self._filter.F, self._filter.Q = motion_model(dt_s, self.params.kalman_process_var)
         self._filter.predict()
 
     def _estimate(self, measured: bool) -> TrackEstimate:
