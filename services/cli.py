@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "view": ("services.monitor.view_shell:main", "live view for Foxglove: WebSocket server on 127.0.0.1:8765"),
     "router": ("services.router:main", "a Zenoh router for services run by hand (default tcp/127.0.0.1:7447)"),
     "health": ("services.health:main", "exit 0 if a service's liveliness token is present (compose healthcheck)"),
+    "bench": ("services.bench.suite:main", "benchmarks: detector vs the paper baseline, render, transport, loop, fleet"),
 }
 ALIASES = {"camera_sim": "camera-sim"}
 

@@ -1,0 +1,241 @@
+"""Whole-system benchmarks: ``mavline up`` run as it ships, its figures read back from the run folder's
+metrics.json (the monitor measures camera FPS, frame -> command latency and the realtime factor already), and the
+CPU time of every process it started, read from /proc.
+
+    closed loop, realtime   camera FPS mean/min/max (wall, while following), frame -> command latency median/p99
+    closed loop, lockstep   sim seconds per wall second over a whole env1 flight
+    fleet                   ``--vehicles N`` in lockstep for a fixed wall time: frames per second per vehicle and in
+                            all, and the CPU the fleet used
+
+Each flight listens on a free loopback port of its own (other people's systems may be on 7447).
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from services.bench.stats import load_average
+from services.bench.transport import free_port
+
+CLOCK_TICKS_PER_S = os.sysconf("SC_CLK_TCK")
+CPU_SAMPLE_PERIOD_S = 0.25
+
+
+def _children(pid: int) -> list[int]:
+    """Direct children of ``pid`` (every thread's), from /proc; empty once it has gone."""
+    found: list[int] = []
+    try:
+        for task in os.listdir(f"/proc/{pid}/task"):
+            text = Path(f"/proc/{pid}/task/{task}/children").read_text()
+            found += [int(child) for child in text.split()]
+    except OSError:
+        pass
+    return found
+
+
+def _cpu_ticks(pid: int) -> int | None:
+    """utime + stime of ``pid`` in clock ticks, or None once it has gone."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = stat.rsplit(")", 1)[1].split()  # the command name may hold spaces: fields start after its ')'
+    return int(fields[11]) + int(fields[12])  # fields 14 and 15 of proc(5), counted from the state field (3)
+
+
+def _label(pid: int) -> str:
+    """``camera_sim/mav1`` for ``python -m services.camera_sim --id mav1 ...``; ``launcher``; else the command."""
+    try:
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return str(pid)
+    words = [word.decode(errors="replace") for word in argv if word]
+    if "-m" in words and words.index("-m") + 1 < len(words):
+        module = words[words.index("-m") + 1]
+        service = module.removeprefix("services.").split(".")[-1] if module.startswith("services.") else module
+        service = {"view_shell": "view", "cli": "launcher"}.get(service, service)
+        vehicle = words[words.index("--id") + 1] if "--id" in words[:-1] else None
+        return f"{service}/{vehicle}" if vehicle else service
+    return " ".join(words[:2])
+
+
+class ProcessTreeCpu:
+    """Samples the CPU time of a process and all its descendants every CPU_SAMPLE_PERIOD_S until stopped.
+
+    A process's last sample stands for its total, so up to one period of its last moments is missed."""
+
+    def __init__(self, root_pid: int) -> None:
+        self.root_pid = root_pid
+        self.ticks: dict[int, int] = {}
+        self.labels: dict[int, str] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="cpu-sampler", daemon=True)
+        self._started = time.monotonic()
+        self.wall_s = 0.0
+
+    def __enter__(self) -> ProcessTreeCpu:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc_info: Any) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.wall_s = time.monotonic() - self._started
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.sample()
+            self._stop.wait(CPU_SAMPLE_PERIOD_S)
+
+    def sample(self) -> None:
+        pending = [self.root_pid]
+        while pending:
+            pid = pending.pop()
+            ticks = _cpu_ticks(pid)
+            if ticks is None:
+                continue
+            if pid not in self.labels:
+                self.labels[pid] = _label(pid)
+            self.ticks[pid] = ticks
+            pending += _children(pid)
+
+    def result(self) -> dict[str, Any]:
+        """CPU seconds per process (by label; a restarted service adds up) and in all, and cores used on average."""
+        per_label: dict[str, float] = collections.defaultdict(float)
+        for pid, ticks in self.ticks.items():
+            per_label[self.labels[pid]] += ticks / CLOCK_TICKS_PER_S
+        total = sum(per_label.values())
+        by_service: dict[str, float] = collections.defaultdict(float)
+        for label, seconds in per_label.items():
+            by_service[label.split("/")[0]] += seconds
+        wall = max(self.wall_s, 1e-9)
+        return {
+            "wall_s": self.wall_s,
+            "processes": len(self.ticks),
+            "cpu_s_total": total,
+            "cores_used": total / wall,
+            "machine_pct": 100.0 * total / wall / (os.cpu_count() or 1),
+            "cpu_s_by_service": dict(sorted(by_service.items())),
+            "cpu_s_by_process": dict(sorted(per_label.items())),
+        }
+
+
+@dataclass(frozen=True)
+class FlightResult:
+    """One ``mavline up``: its exit code, the run folder's metrics.json, the CPU it used, the load around it."""
+
+    exit_code: int
+    metrics: dict[str, Any]
+    cpu: dict[str, Any]
+    wall_s: float
+    load_before: list[float]
+    load_after: list[float]
+    log_tail: list[str]
+
+
+def fly(up_args: list[str], runs_dir: Path, name: str) -> FlightResult:
+    """Run ``mavline up UP_ARGS --out RUNS_DIR/NAME --listen <free port>`` and read what it left."""
+    out = runs_dir / name
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir(parents=True)
+    argv = [sys.executable, "-m", "services.cli", "up", *up_args, "--out", str(out),
+            "--listen", f"tcp/127.0.0.1:{free_port()}"]
+    log_file = out / "up.log"
+    load_before = load_average()
+    started = time.monotonic()
+    with log_file.open("wb") as log_handle:
+        process = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log_handle, stderr=subprocess.STDOUT)
+        with ProcessTreeCpu(process.pid) as cpu:
+            exit_code = process.wait()
+    wall_s = time.monotonic() - started
+    metrics: dict[str, Any] = {}
+    folders = [path for path in out.iterdir() if path.is_dir()]
+    if folders:
+        try:
+            metrics = json.loads((folders[0] / "metrics.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            metrics = {}
+    tail = log_file.read_text(errors="replace").splitlines()[-5:]
+    return FlightResult(exit_code, metrics, cpu.result(), wall_s, load_before, load_average(), tail)
+
+
+LOOP_KEYS = ("completed", "completion_pct", "crashed", "end_reason", "flight_time_s", "sim_time_s", "wall_time_s",
+             "realtime_factor", "camera_fps_mean", "camera_fps_min", "camera_fps_max", "camera_sim_fps_mean",
+             "camera_frames", "camera_frames_missed", "frames_without_cmd", "cmd_late_frames",
+             "latency_frame_to_cmd_ms_median", "latency_frame_to_cmd_ms_p99", "latency_frame_to_line_ms_median",
+             "latency_frame_to_line_ms_p99", "xte_rms_m")
+
+
+def _flight_summary(result: FlightResult, up_args: list[str]) -> dict[str, Any]:
+    return {
+        "command": ["mavline", "up", *up_args],
+        "exit_code": result.exit_code,
+        **{key: result.metrics.get(key) for key in LOOP_KEYS},
+        "cpu": result.cpu,
+        "load": {"before": result.load_before, "after": result.load_after},
+        **({"log_tail": result.log_tail} if not result.metrics else {}),
+    }
+
+
+def run_closed_loop(runs_dir: Path, world: str, realtime: bool, lockstep_timeout_s: float | None) -> dict[str, Any]:
+    """The ``closed_loop`` section: a whole flight in real time (if asked) and one in lockstep (cut short by the
+    monitor's land request after ``lockstep_timeout_s`` wall seconds, if given)."""
+    section: dict[str, Any] = {}
+    if realtime:
+        args = ["--world", world, "--clock", "realtime"]
+        section["realtime"] = _flight_summary(fly(args, runs_dir, "realtime"), args)
+    else:
+        section["realtime"] = {"skipped": "--quick: a whole real-time flight takes about two minutes"}
+    args = ["--world", world, "--clock", "lockstep"]
+    if lockstep_timeout_s is not None:
+        args += ["--timeout", f"{lockstep_timeout_s:g}"]
+    summary = _flight_summary(fly(args, runs_dir, "lockstep"), args)
+    summary["whole_flight"] = lockstep_timeout_s is None
+    section["lockstep"] = summary
+    return section
+
+
+def run_fleet(runs_dir: Path, world: str, counts: list[int], wall_s: float) -> dict[str, Any]:
+    """The ``fleet`` section: ``--vehicles N`` in lockstep for each N, landed by the monitor after ``wall_s``."""
+    results: dict[str, Any] = {}
+    for count in counts:
+        args = ["--world", world, "--clock", "lockstep", "--vehicles", str(count), "--timeout", f"{wall_s:g}"]
+        result = fly(args, runs_dir, f"fleet{count}")
+        metrics = result.metrics
+        per_vehicle_metrics = metrics.get("vehicles") if count > 1 else ({"mav0": metrics} if metrics else None)
+        per_vehicle = {
+            vehicle_id: {"camera_fps_mean": m.get("camera_fps_mean"), "camera_fps_min": m.get("camera_fps_min"),
+                         "line_hz_mean": m.get("rates_mean_hz", {}).get("line"),
+                         "realtime_factor": m.get("realtime_factor"), "camera_frames": m.get("camera_frames"),
+                         "crashed": m.get("crashed")}
+            for vehicle_id, m in (per_vehicle_metrics or {}).items()
+        }
+        fps = [v["camera_fps_mean"] for v in per_vehicle.values()]
+        processed = [v["line_hz_mean"] for v in per_vehicle.values()]
+        results[str(count)] = {
+            "command": ["mavline", "up", *args],
+            "exit_code": result.exit_code,
+            "vehicles": per_vehicle,
+            "fps_per_vehicle_mean": sum(fps) / len(fps) if fps and None not in fps else None,
+            "fps_total": sum(fps) if fps and None not in fps else None,
+            "processed_fps_total": sum(processed) if processed and None not in processed else None,
+            "cpu": result.cpu,
+            "load": {"before": result.load_before, "after": result.load_after},
+            **({"log_tail": result.log_tail} if not metrics else {}),
+        }
+    return results
+
+
+def temporary_runs_dir() -> Path:
+    return Path(tempfile.mkdtemp(prefix="mavline-bench-"))

@@ -1,0 +1,291 @@
+"""``mavline bench [--quick] [--json FILE]``: the benchmark suite, printed as a table and written as JSON.
+
+Sections (every one is in the JSON; a section that did not run holds ``{"skipped": why}``):
+
+    machine       cores, CPU model, platform, versions, commit, date, load average at the start
+    detector      per-frame time (median, p99) of the shipped pipeline and of the paper baseline on rendered
+                  warehouse frames at each size, their ratio, and the median cost of each stage
+    render        the onboard camera's render cost per frame at each size, and the frame rate one core can render
+    physics       full simulation ticks and bare stepSimulation calls per second
+    transport     one-way Zenoh latency of a 320x240 frame between two processes, peer to peer and via a router
+    closed_loop   all four services: real time (camera FPS, frame -> command latency) and lockstep (sim s per wall s)
+    fleet         --vehicles 1, 2, 4 in lockstep: frames per second per vehicle and in all, CPU used
+    targets       where each figure stands against the issue's targets (the run never fails on them)
+
+``--quick`` (about a minute) shortens the micro-benchmarks, flies lockstep for 15 wall seconds only and skips the
+real-time flight and the fleet; the full run takes about ten minutes. Benchmarks print figures; they never fail on
+timing: the exit code is 0 unless the suite itself broke.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from services.bench.stats import load_average, machine
+
+PAPER_FPS = 2.8  # Soh & Ho's system, frames per second
+FORMAT = "mavline-bench/1"
+DEFAULT_SIZES = ((160, 120), (320, 240), (640, 480))
+
+
+@dataclass(frozen=True)
+class BenchPlan:
+    """How much of the suite to run and how long each part takes (the test runs a tiny plan)."""
+
+    quick: bool = False
+    world: str = "env1"
+    sizes: tuple[tuple[int, int], ...] = DEFAULT_SIZES
+    frames_per_size: int = 30  # distinct rendered frames (and render timings) per size
+    detector_repeats: int = 600  # frames processed by each detector per size
+    physics_s: float = 1.5  # wall seconds of each physics measurement
+    transport_frames: int = 300  # frames sent over each route, at 30 Hz
+    realtime_flight: bool = True
+    lockstep_flight: bool = True
+    lockstep_timeout_s: float | None = None  # None: the whole flight
+    fleet_counts: tuple[int, ...] = (1, 2, 4)
+    fleet_wall_s: float = 40.0
+    runs_dir: Path | None = None  # where the flights' run folders go (None: a temporary folder, removed after)
+
+    @classmethod
+    def quick_plan(cls, **overrides: Any) -> BenchPlan:
+        values: dict[str, Any] = dict(quick=True, frames_per_size=8, detector_repeats=200, physics_s=0.5,
+                                      transport_frames=90, realtime_flight=False, lockstep_timeout_s=15.0,
+                                      fleet_counts=())
+        values.update(overrides)
+        return cls(**values)
+
+
+def run_suite(plan: BenchPlan, progress: Any = print) -> dict[str, Any]:
+    """Every section of the results, as plain JSON-ready data."""
+    from services.bench.micro import run_micro
+    from services.bench.transport import run_transport
+
+    results: dict[str, Any] = {"format": FORMAT, "quick": plan.quick, "machine": machine(), "world": plan.world}
+    progress(f"micro-benchmarks: render, physics, detector at {', '.join(f'{w}x{h}' for w, h in plan.sizes)} ...")
+    results.update(run_micro(plan.world, plan.sizes, plan.frames_per_size, plan.detector_repeats, plan.physics_s))
+    progress(f"Zenoh transport: {plan.transport_frames} frames peer to peer, then through a router ...")
+    results["transport"] = run_transport(plan.transport_frames)
+    flights_wanted = plan.realtime_flight or plan.lockstep_flight or plan.fleet_counts
+    if flights_wanted:
+        from services.bench.flights import run_closed_loop, run_fleet, temporary_runs_dir
+
+        runs_dir = plan.runs_dir or temporary_runs_dir()
+        try:
+            if plan.realtime_flight or plan.lockstep_flight:
+                progress(f"closed loop: {'a whole real-time flight, then ' if plan.realtime_flight else ''}"
+                         f"lockstep {'(whole flight)' if plan.lockstep_timeout_s is None else f'for {plan.lockstep_timeout_s:g} s'}"
+                         f" over {plan.world} ...")
+                results["closed_loop"] = run_closed_loop(runs_dir, plan.world, plan.realtime_flight,
+                                                         plan.lockstep_timeout_s)
+            else:
+                results["closed_loop"] = {"skipped": "not asked for"}
+            if plan.fleet_counts:
+                progress(f"fleet: --vehicles {', '.join(map(str, plan.fleet_counts))} in lockstep, "
+                         f"{plan.fleet_wall_s:g} s each ...")
+                results["fleet"] = run_fleet(runs_dir, plan.world, list(plan.fleet_counts), plan.fleet_wall_s)
+            else:
+                results["fleet"] = {"skipped": "--quick: three fleet flights take about three minutes"
+                                    if plan.quick else "not asked for"}
+        finally:
+            if plan.runs_dir is None:
+                shutil.rmtree(runs_dir, ignore_errors=True)
+    else:
+        results["closed_loop"] = {"skipped": "not asked for"}
+        results["fleet"] = {"skipped": "not asked for"}
+    results["machine"]["load_end"] = load_average()
+    results["targets"] = evaluate_targets(results)
+    return results
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Targets (issue 6); reported, never enforced
+
+
+def _get(data: Any, *path: str) -> Any:
+    for key in path:
+        if not isinstance(data, dict) or key not in data:
+            return None
+        data = data[key]
+    return data
+
+
+def _target(name: str, value: Any, goal: str, met: bool | None, figure: str) -> dict[str, Any]:
+    return {"target": name, "goal": goal, "value": value, "figure": figure,
+            "status": "not measured" if met is None else ("met" if met else "missed")}
+
+
+def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
+    shipped = _get(results, "detector", "320x240", "shipped", "median_ms")
+    baseline = _get(results, "detector", "320x240", "baseline", "median_ms")
+    realtime = _get(results, "closed_loop", "realtime") or {}
+    lockstep = _get(results, "closed_loop", "lockstep") or {}
+    fleet4 = _get(results, "fleet", "4", "fps_total")
+    whole = lockstep.get("whole_flight")
+    factor = lockstep.get("realtime_factor")
+    fps_mean, fps_min = realtime.get("camera_fps_mean"), realtime.get("camera_fps_min")
+    p99 = realtime.get("latency_frame_to_cmd_ms_p99")
+
+    def ok(value: Any, test: Any) -> bool | None:
+        return None if value is None else bool(test(value))
+
+    return [
+        _target("detector 320x240 median", shipped, "<= 1 ms", ok(shipped, lambda v: v <= 1.0),
+                "detector.320x240.shipped.median_ms"),
+        _target("detector 320x240 vs baseline", None if not (shipped and baseline) else baseline / shipped,
+                "baseline median / shipped median >= 1", ok(shipped and baseline, lambda _: baseline >= shipped),
+                "detector.320x240.speedup_vs_baseline"),
+        _target("real time: camera FPS mean", fps_mean, ">= 29", ok(fps_mean, lambda v: v >= 29.0),
+                "closed_loop.realtime.camera_fps_mean"),
+        _target("real time: camera FPS min", fps_min, ">= 25", ok(fps_min, lambda v: v >= 25.0),
+                "closed_loop.realtime.camera_fps_min"),
+        _target("real time: frame -> command p99", p99, "< 20 ms", ok(p99, lambda v: v < 20.0),
+                "closed_loop.realtime.latency_frame_to_cmd_ms_p99"),
+        _target("lockstep: whole env1 flight", factor, ">= 2 x real time",
+                None if factor is None or not whole else factor >= 2.0, "closed_loop.lockstep.realtime_factor"),
+        _target("fleet of 4: frames per second in all", fleet4, ">= 80", ok(fleet4, lambda v: v >= 80.0),
+                "fleet.4.fps_total"),
+    ]
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The table
+
+
+def _f(value: Any, digits: int = 2, unit: str = "") -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, (int, float)):
+        return f"{value:.{digits}f}{unit}"
+    return str(value)
+
+
+def _load(load: Any) -> str:
+    return "load " + "/".join(f"{v:.1f}" for v in load) if load else ""
+
+
+def format_table(results: dict[str, Any]) -> str:
+    m = results["machine"]
+    v = m["versions"]
+    lines = [
+        f"mavline bench{' --quick' if results.get('quick') else ''}  {m['date_utc']}  commit {m.get('git') or '?'}",
+        f"machine: {m['cores']} cores, {m['cpu_model']}; {m['platform']}",
+        f"versions: Python {v.get('python')}, eclipse-zenoh {v.get('eclipse-zenoh')}, opencv "
+        f"{v.get('opencv-python-headless')}, pybullet {v.get('pybullet')}, numpy {v.get('numpy')}",
+        f"load average (1/5/15 min): start {'/'.join(map(str, m['load_start']))}, "
+        f"end {'/'.join(map(str, m.get('load_end', [])))}",
+        "",
+        f"1. Detector per frame, rendered {results.get('world')} frames (ms)",
+        "   size       shipped median   p99 | baseline median   p99 | baseline/shipped | line found shipped/baseline",
+    ]
+    for size, d in results.get("detector", {}).items():
+        s, b = d["shipped"], d["baseline"]
+        lines.append(f"   {size:<9}  {_f(s['median_ms'], 3):>14} {_f(s['p99_ms'], 3):>5} | {_f(b['median_ms'], 3):>15}"
+                     f" {_f(b['p99_ms'], 3):>5} | {_f(d['speedup_vs_baseline'], 2):>16} | "
+                     f"{_f(100 * s['found_frac'], 0)} % / {_f(100 * b['found_frac'], 0)} %   {_load(d.get('load'))}")
+    lines.append("   stage medians (ms)   threshold  morphology  canny  hough  filter")
+    for size, d in results.get("detector", {}).items():
+        for name in ("shipped", "baseline"):
+            st = d[name]["stages_median_ms"]
+            lines.append(f"   {size:<9} {name:<9} {_f(st['threshold'], 3):>10} {_f(st['morphology'], 3):>11} "
+                         f"{_f(st['canny'], 3):>6} {_f(st['hough'], 3):>6} {_f(st['filter'], 3):>7}")
+    lines += ["", "2. Onboard camera render (TinyRenderer, CPU) and physics",
+              "   size       median ms   p99 ms   frames/s one core can render"]
+    for size, r in results.get("render", {}).items():
+        lines.append(f"   {size:<9}  {_f(r['median_ms'], 2):>9} {_f(r['p99_ms'], 2):>8}   "
+                     f"{_f(r['max_fps_one_core'], 1):>6}   {_load(r.get('load'))}")
+    ph = results.get("physics", {})
+    if ph:
+        lines.append(f"   physics: {_f(ph['ticks_per_s'], 0)} full ticks/s ({_f(ph['tick_ms_per_frame'], 2)} ms per "
+                     f"frame of {ph['physics_hz'] // 30} ticks), bare stepSimulation {_f(ph['bare_steps_per_s'], 0)}"
+                     f"/s   {_load(ph.get('load'))}")
+    tr = results.get("transport", {})
+    lines += ["", f"3. Zenoh transport, one way, {tr.get('frame', '')} at 30 Hz, two processes",
+              "   route    median ms   p99 ms   max ms   received"]
+    for route in ("peer", "router"):
+        t = tr.get(route)
+        if t:
+            lines.append(f"   {route:<7}  {_f(t['median_ms'], 3):>9} {_f(t['p99_ms'], 3):>8} {_f(t['max_ms'], 2):>8}"
+                         f"   {t['received']}/{t['sent']}   {_load(t.get('load'))}")
+    lines += ["", "4. Closed loop, all four services"]
+    cl = results.get("closed_loop", {})
+    if "skipped" in cl:
+        lines.append(f"   skipped: {cl['skipped']}")
+    rt = cl.get("realtime", {})
+    if "skipped" in rt:
+        lines.append(f"   real time: skipped ({rt['skipped']})")
+    elif rt:
+        lines.append(f"   real time: camera fps mean/min/max {_f(rt.get('camera_fps_mean'), 1)}/"
+                     f"{_f(rt.get('camera_fps_min'), 0)}/{_f(rt.get('camera_fps_max'), 0)} (paper: {PAPER_FPS}); "
+                     f"frame -> command median {_f(rt.get('latency_frame_to_cmd_ms_median'), 1)} ms, p99 "
+                     f"{_f(rt.get('latency_frame_to_cmd_ms_p99'), 1)} ms; completed {_f(rt.get('completed'))}; "
+                     f"CPU {_f(rt['cpu']['cores_used'], 2)} cores   load {_load(rt['load']['before'])[5:]} -> "
+                     f"{_load(rt['load']['after'])[5:]}")
+    ls = cl.get("lockstep", {})
+    if ls:
+        span = "whole flight" if ls.get("whole_flight") else "first part of the flight (--quick)"
+        lines.append(f"   lockstep ({span}): {_f(ls.get('realtime_factor'), 2)} sim s per wall s "
+                     f"({_f(ls.get('sim_time_s'), 1)} sim s in {_f(ls.get('wall_time_s'), 1)} wall s); camera "
+                     f"{_f(ls.get('camera_fps_mean'), 1)} fps; frame -> command median "
+                     f"{_f(ls.get('latency_frame_to_cmd_ms_median'), 1)} ms; completed {_f(ls.get('completed'))}; "
+                     f"CPU {_f(ls['cpu']['cores_used'], 2)} cores   load {_load(ls['load']['before'])[5:]} -> "
+                     f"{_load(ls['load']['after'])[5:]}")
+    lines += ["", "5. Fleet, lockstep, each vehicle its own camera_sim, detector and navigator; one monitor"]
+    fl = results.get("fleet", {})
+    if "skipped" in fl:
+        lines.append(f"   skipped: {fl['skipped']}")
+    else:
+        lines.append("   N   fps per vehicle (each)          fps in all   CPU cores (camera_sim/detector/navigator/"
+                     "monitor)")
+        for count, f in fl.items():
+            each = "/".join(_f(x.get("camera_fps_mean"), 1) for x in f["vehicles"].values())
+            by = f["cpu"]["cpu_s_by_service"]
+            wall = max(f["cpu"]["wall_s"], 1e-9)
+            split = "/".join(_f(by.get(s, 0.0) / wall, 2) for s in ("camera_sim", "detector", "navigator", "monitor"))
+            lines.append(f"   {count:<3} {_f(f['fps_per_vehicle_mean'], 1):>5} ({each:<22}) {_f(f['fps_total'], 1):>11}"
+                         f"   {_f(f['cpu']['cores_used'], 2)} ({split})   load {_load(f['load']['before'])[5:]} -> "
+                         f"{_load(f['load']['after'])[5:]}")
+    lines += ["", "Targets (reported, never enforced)"]
+    for t in results.get("targets", []):
+        value = t["value"]
+        lines.append(f"   {t['status']:<12} {t['target']:<38} {_f(value, 2):>8}  (goal {t['goal']})")
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mavline bench", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true",
+                        help="about a minute: shorter micro-benchmarks, 15 s of lockstep, no real-time or fleet flight")
+    parser.add_argument("--json", metavar="FILE", help="also write every figure to FILE as JSON")
+    parser.add_argument("--world", default="env1", help="world to render and fly (default env1)")
+    parser.add_argument("--runs-dir", metavar="DIR",
+                        help="keep the flights' run folders in DIR (default: a temporary folder, removed after)")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    overrides: dict[str, Any] = {"world": args.world,
+                                 "runs_dir": Path(args.runs_dir) if args.runs_dir else None}
+    plan = BenchPlan.quick_plan(**overrides) if args.quick else BenchPlan(**overrides)
+
+    def progress(text: str) -> None:
+        print(f"... {text}", file=sys.stderr, flush=True)
+
+    if plan.quick:
+        progress("--quick: micro-benchmarks shortened, lockstep flown for 15 s only (not a whole flight), no "
+                 "real-time flight and no fleet")
+    results = run_suite(plan, progress)
+    print(format_table(results))
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+        print(f"\nfigures written to {args.json}")
+    return 0
