@@ -3,8 +3,8 @@
     python tools/soak.py --minutes 20                 # env2, realtime, `mavline up` defaults
     python tools/soak.py --minutes 2 --json out.json  # a short check, figures also as JSON
 
-It runs ``mavline up --clock realtime`` on a closed route with enough laps that only the time limit ends the flight
-(``--timeout``: the monitor asks to land after that many wall seconds), joins the live system with a Zenoh session of
+It runs ``mavline up --clock realtime`` on a closed route with a lap or two more than the time allows, so that the
+time limit ends the flight (``--timeout``: the monitor asks to land after that many wall seconds), joins the live system with a Zenoh session of
 its own, and while the flight goes on samples the resident set size (``VmRSS`` in ``/proc/<pid>/status``) of the
 launcher and of every service it started. At the end it prints:
 
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import socket
@@ -39,10 +40,11 @@ import msgpack
 import zenoh
 
 from common import config, topics
+from common.track import load_track
 
 SAMPLE_PERIOD_S = 10.0
 MINUTE_S = 60.0
-LAPS = 1000  # enough that the time limit, not the laps, ends the flight
+NOMINAL_SPEED_MPS = 0.2  # the navigator's default: how far the time limit lets the vehicle fly
 AFTER_FLIGHT_S = 240.0  # landing, metrics and the report of a long flight: wait this long after the time limit
 
 
@@ -204,8 +206,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     flight_s = args.minutes * MINUTE_S
+    # More laps than the time allows, but not absurdly many: the flight report draws every lap's corners.
+    laps = math.ceil(flight_s * NOMINAL_SPEED_MPS / load_track(args.world).route.length_m) + 2
     launcher_argv = [sys.executable, "-m", "services.cli", "up", "--world", args.world, "--clock", "realtime",
-                     "--laps", str(LAPS), "--timeout", str(flight_s), "--listen", endpoint, "--out", str(out / "runs")]
+                     "--laps", str(laps), "--timeout", str(flight_s), "--listen", endpoint, "--out", str(out / "runs")]
     log_file = (out / "mavline-up.log").open("wb")
     print(f"soak: {' '.join(launcher_argv[2:])}; logs in {out}", flush=True)
     launcher = subprocess.Popen(launcher_argv, stdout=log_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
