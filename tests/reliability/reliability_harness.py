@@ -1,0 +1,253 @@
+"""Harness of the reliability tests: short track files, a live system whose services can be killed and started
+again, and the measurements taken from the test's own subscription to the live topics.
+
+Unlike ``tests/integration/conftest.py``'s ``LiveSystem``, a service can be started several times (each process
+has its own log file), the test's session can be a Zenoh client of a router, and every message keeps its arrival
+time, so hover latency and recovery are measured on the wall clock as the other services see them.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import zenoh
+
+from common import config, topics
+from common.messages import Message, MessageError, Phase, VehicleState
+from common.track import FORMAT
+
+REPO = Path(__file__).resolve().parents[2]
+HOVER_SPEED_MPS = 0.05  # camera_sim's own threshold: under it a braking vehicle latches the position it holds
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def write_straight_track(path: Path, length_m: float, name: str = "reliability-straight") -> Path:
+    """A mavline-track/1 file: one straight route of ``length_m`` along +x from the take-off point, no obstacles."""
+    track = {
+        "format": FORMAT,
+        "name": name,
+        "description": f"straight line of {length_m:g} m for the reliability tests",
+        "source": "tests/reliability",
+        "floor": {"extent_m": [-1.5, -1.5, length_m + 1.5, 1.5], "rgb": [178, 178, 178]},
+        "lines": [{"role": "route", "points": [[0.0, 0.0], [length_m, 0.0]], "closed": False, "width_m": 0.10,
+                   "rgb": [255, 215, 0]}],
+        "start": {"x": 0.0, "y": 0.0, "yaw_deg": 0.0},
+        "obstacles": [],
+    }
+    path.write_text(json.dumps(track))
+    return path
+
+
+@dataclass(frozen=True)
+class Arrival:
+    """A message of the live topics and when the test's session received it (monotonic s)."""
+
+    wall_s: float
+    message: Message
+
+
+class Flight:
+    """The test's own Zenoh session and the service processes it started (each start has its own log)."""
+
+    def __init__(self, tmp_path: Path, mode: str = "peer", router: str | None = None,
+                 vehicle_id: str = "mav0") -> None:
+        self.tmp_path = tmp_path
+        self.vehicle_id = vehicle_id
+        self.mode = mode
+        if router is None:
+            self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+            zenoh_settings = config.ZenohSettings(listen=(self.endpoint,))
+        else:
+            self.endpoint = router
+            zenoh_settings = config.ZenohSettings(mode=mode, connect=(router,))
+        self.session = zenoh.open(config.build_zenoh_config(zenoh_settings))
+        self._lock = threading.Lock()
+        self._queue: collections.deque[tuple[topics.Topic, bytes, float]] = collections.deque()
+        self.received: dict[str, list[Arrival]] = collections.defaultdict(list)
+        self.camera_payloads: collections.deque[tuple[float, bytes]] = collections.deque(maxlen=120)
+        self.processes: dict[str, subprocess.Popen] = {}
+        self.all_processes: list[subprocess.Popen] = []
+        self.logs: dict[str, list[Path]] = collections.defaultdict(list)
+        self._subscribers = [
+            self.session.declare_subscriber(topic.key(vehicle_id), self._make_callback(topic))
+            for topic in topics.TOPICS if topic is not topics.CAMERA_IMAGE
+        ]
+        self._subscribers.append(self.session.declare_subscriber(topics.CAMERA_IMAGE.key(vehicle_id),
+                                                                 self._on_camera))
+
+    # Callbacks only queue the payload: decoding happens in drain(), on the test's thread.
+    def _make_callback(self, topic: topics.Topic) -> Callable[[zenoh.Sample], None]:
+        def callback(sample: zenoh.Sample) -> None:
+            self._queue.append((topic, sample.payload.to_bytes(), time.monotonic()))
+
+        return callback
+
+    def _on_camera(self, sample: zenoh.Sample) -> None:
+        self.camera_payloads.append((time.monotonic(), sample.payload.to_bytes()))  # kept raw, for replays
+
+    def drain(self) -> None:
+        while self._queue:
+            topic, payload, arrived = self._queue.popleft()
+            try:
+                message = topic.message.decode(payload)
+            except MessageError:
+                continue  # the flood's own garbage, seen by the test's session too
+            self.received[topic.name].append(Arrival(arrived, message))
+
+    # -- processes ---------------------------------------------------------------------------------------------
+    def start(self, service: str, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen:
+        """Start ``python -m services.<service>`` joined to the test's session (or its router)."""
+        log_path = self.tmp_path / f"{service}-{len(self.logs[service])}.log"
+        if self.mode == "client":
+            joining = ["--mode", "client", "--connect", self.endpoint]
+        else:
+            joining = ["--connect", self.endpoint, "--listen", "tcp/127.0.0.1:0"]
+        argv = [sys.executable, "-m", f"services.{service}", "--id", self.vehicle_id, *joining, *args]
+        proc = subprocess.Popen(argv, cwd=REPO, stdout=log_path.open("wb"), stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, env={**os.environ, **(env or {})})
+        self.processes[service] = proc
+        self.all_processes.append(proc)
+        self.logs[service].append(log_path)
+        return proc
+
+    def kill(self, service: str, sig: signal.Signals = signal.SIGKILL) -> float:
+        """Send ``sig`` to the service; returns the monotonic time just before."""
+        now = time.monotonic()
+        self.processes[service].send_signal(sig)
+        if sig == signal.SIGKILL:
+            self.processes[service].wait(10)
+        return now
+
+    def log_text(self, service: str) -> str:
+        return "\n".join(path.read_text(errors="replace") for path in self.logs[service])
+
+    def all_logs(self, lines: int = 25) -> str:
+        parts = []
+        for service, paths in self.logs.items():
+            for path in paths:
+                tail = path.read_text(errors="replace").splitlines()[-lines:]
+                parts.append(f"--- {path.name} ---\n" + "\n".join(tail))
+        return "\n".join(parts)
+
+    def dead(self) -> dict[str, int]:
+        return {name: proc.returncode for name, proc in self.processes.items() if proc.poll() is not None}
+
+    # -- waiting and reading -------------------------------------------------------------------------------
+    def states(self) -> list[Arrival]:
+        self.drain()
+        return self.received["state"]
+
+    def last_state(self) -> VehicleState | None:
+        states = self.states()
+        return states[-1].message if states else None  # type: ignore[return-value]
+
+    def wait_until(self, condition: Callable[[VehicleState], bool], timeout_s: float, what: str,
+                   allowed_dead: Iterable[str] = ()) -> VehicleState:
+        """Wait for a state that satisfies ``condition``; fails if no such state comes or a service dies."""
+        deadline = time.monotonic() + timeout_s
+        allowed = set(allowed_dead)
+        while time.monotonic() < deadline:
+            state = self.last_state()
+            if state is not None and condition(state):
+                return state
+            dead = {name: code for name, code in self.dead().items() if name not in allowed}
+            if dead:
+                raise AssertionError(f"service(s) exited while waiting for {what}: {dead}\n{self.all_logs()}")
+            time.sleep(0.05)
+        raise AssertionError(f"no {what} within {timeout_s:.0f} s (last state {self.last_state()})\n{self.all_logs()}")
+
+    def wait_for_landing(self, timeout_s: float) -> VehicleState:
+        return self.wait_until(lambda s: s.phase in (Phase.LANDED, Phase.CRASHED), timeout_s, "landing")
+
+    def close(self) -> None:
+        for proc in self.all_processes:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        for proc in self.all_processes:
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
+        self.session.close()
+
+
+def horizontal_distance(a: Sequence[float], b: Sequence[float]) -> float:
+    return math.hypot(a[0] - b[0], a[1] - b[1])
+
+
+@dataclass(frozen=True)
+class HoverMeasurement:
+    """What the vehicle did after a service was killed at ``kill_wall_s`` (wall figures as the test saw them).
+
+    hover_after_s: wall time from the kill to the first state in HOVER; still_after_s: to the first state from which
+    the horizontal speed stays under 0.05 m/s; excursion_m: the largest horizontal distance from where it was at the
+    kill, over the whole wait; drift_after_hover_m: the largest distance from where the hover began.
+    """
+
+    hover_after_s: float | None
+    still_after_s: float | None
+    excursion_m: float
+    drift_after_hover_m: float
+    states: int
+
+
+def measure_hover(states: Sequence[Arrival], kill_wall_s: float, until_wall_s: float) -> HoverMeasurement:
+    before = [a for a in states if a.wall_s <= kill_wall_s]
+    during = [a for a in states if kill_wall_s < a.wall_s <= until_wall_s]
+    assert before and during, f"states before the kill: {len(before)}, during the wait: {len(during)}"
+    at_kill = before[-1].message.position
+    hover_index = next((i for i, a in enumerate(during) if a.message.phase == Phase.HOVER), None)
+    still_index = None
+    for i in range(len(during)):
+        if all(math.hypot(*a.message.velocity[:2]) < HOVER_SPEED_MPS for a in during[i:]):
+            still_index = i
+            break
+    excursion = max(horizontal_distance(a.message.position, at_kill) for a in during)
+    drift = 0.0
+    if hover_index is not None:
+        hover_at = during[hover_index].message.position
+        drift = max(horizontal_distance(a.message.position, hover_at) for a in during[hover_index:])
+    return HoverMeasurement(
+        hover_after_s=None if hover_index is None else during[hover_index].wall_s - kill_wall_s,
+        still_after_s=None if still_index is None else during[still_index].wall_s - kill_wall_s,
+        excursion_m=excursion,
+        drift_after_hover_m=drift,
+        states=len(during),
+    )
+
+
+def processes_with(marker: str) -> list[str]:
+    """Command lines of the running processes (other than this one) that contain ``marker``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            state = next((line for line in (entry / "status").read_text().splitlines()
+                          if line.startswith("State:")), "")
+        except OSError:
+            continue
+        if marker in cmdline and "zombie" not in state:
+            found.append(f"{entry.name}: {cmdline.strip()}")
+    return found
