@@ -30,6 +30,7 @@ from services.bench.transport import free_port
 
 CLOCK_TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 CPU_SAMPLE_PERIOD_S = 0.25
+FLYING_MARGIN_S = 1.0
 
 
 def _children(pid: int) -> list[int]:
@@ -73,12 +74,15 @@ def _label(pid: int) -> str:
 class ProcessTreeCpu:
     """Samples the CPU time of a process and all its descendants every CPU_SAMPLE_PERIOD_S until stopped.
 
-    A process's last sample stands for its total, so up to one period of its last moments is missed."""
+    A process's last sample stands for its total, so up to one period of its last moments is missed. Every sample
+    is also kept with its time (``time.time()``), so :meth:`window` can say how much CPU a stretch of the run used
+    (the flight itself, without the start-up and the reports at the end)."""
 
     def __init__(self, root_pid: int) -> None:
         self.root_pid = root_pid
         self.ticks: dict[int, int] = {}
         self.labels: dict[int, str] = {}
+        self.history: list[tuple[float, dict[int, int]]] = []  # (epoch s, {pid: ticks}) per sample
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="cpu-sampler", daemon=True)
         self._started = time.monotonic()
@@ -109,6 +113,20 @@ class ProcessTreeCpu:
                 self.labels[pid] = _label(pid)
             self.ticks[pid] = ticks
             pending += _children(pid)
+        self.history.append((time.time(), dict(self.ticks)))
+
+    def window(self, start_epoch_s: float, end_epoch_s: float) -> dict[str, Any] | None:
+        """Cores used per service and in all between two wall-clock times (the samples nearest inside them)."""
+        inside = [(t, ticks) for t, ticks in self.history if start_epoch_s <= t <= end_epoch_s]
+        if len(inside) < 2:
+            return None
+        (t0, first), (t1, last) = inside[0], inside[-1]
+        span = t1 - t0
+        by_service: dict[str, float] = collections.defaultdict(float)
+        for pid, ticks in last.items():
+            by_service[self.labels[pid].split("/")[0]] += (ticks - first.get(pid, 0)) / CLOCK_TICKS_PER_S / span
+        return {"span_s": span, "cores_used": sum(by_service.values()),
+                "cores_by_service": dict(sorted(by_service.items()))}
 
     def result(self) -> dict[str, Any]:
         """CPU seconds per process (by label; a restarted service adds up) and in all, and cores used on average."""
@@ -161,13 +179,39 @@ def fly(up_args: list[str], runs_dir: Path, name: str) -> FlightResult:
     wall_s = time.monotonic() - started
     metrics: dict[str, Any] = {}
     folders = [path for path in out.iterdir() if path.is_dir()]
+    cpu_figures = cpu.result()
     if folders:
         try:
             metrics = json.loads((folders[0] / "metrics.json").read_text())
         except (OSError, json.JSONDecodeError):
             metrics = {}
+        span = flying_span(folders[0], metrics)
+        cpu_figures["while_flying"] = None if span is None else cpu.window(*span)
     tail = log_file.read_text(errors="replace").splitlines()[-5:]
-    return FlightResult(exit_code, metrics, cpu.result(), wall_s, load_before, load_average(), tail)
+    return FlightResult(exit_code, metrics, cpu_figures, wall_s, load_before, load_average(), tail)
+
+
+def flying_span(run_dir: Path, metrics: dict[str, Any]) -> tuple[float, float] | None:
+    """(start, end) epoch seconds during which every vehicle of the run flew, from each vehicle's metrics.json: it is
+    written shortly after its flight ended (0.3 s of settling, then the recording is closed) and ``wall_time_s``
+    after its first state. FLYING_MARGIN_S is cut from both ends so that neither start-up nor landing leaks in."""
+    vehicles = metrics.get("vehicles") if "vehicles" in metrics else {None: metrics}
+    spans = []
+    for vehicle_id, vehicle_metrics in (vehicles or {}).items():
+        folder = run_dir if vehicle_id is None else run_dir / vehicle_id
+        wall = vehicle_metrics.get("wall_time_s")
+        try:
+            written = (folder / "metrics.json").stat().st_mtime
+        except OSError:
+            return None
+        if wall is None:
+            return None
+        end = written - FLYING_MARGIN_S
+        spans.append((written - wall + FLYING_MARGIN_S, end))
+    if not spans:
+        return None
+    start, end = max(s for s, _ in spans), min(e for _, e in spans)
+    return (start, end) if end > start else None
 
 
 LOOP_KEYS = ("completed", "completion_pct", "crashed", "end_reason", "flight_time_s", "sim_time_s", "wall_time_s",

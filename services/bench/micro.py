@@ -9,8 +9,11 @@ touches both alike.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
+import os
+import sys
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -62,11 +65,27 @@ def route_poses(track: Track, count: int) -> list[Pose]:
     return poses
 
 
+@contextlib.contextmanager
+def quiet_c_stdout() -> Any:
+    """Send file descriptor 1 to /dev/null for a while: pybullet's C code prints ``argv[0]=`` on stdout whenever a
+    client connects, which would land in the middle of the bench's table."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def render_frames(world: str, width: int, height: int, count: int) -> tuple[list[np.ndarray], list[float]]:
     """``count`` frames of ``world`` at ``width`` x ``height`` rendered by camera_sim's camera, and the seconds each
     render took."""
     track = load_track(world)
-    sim = Simulation(track, dataclasses.replace(SimSettings(), world=world, width=width, height=height))
+    with quiet_c_stdout():
+        sim = Simulation(track, dataclasses.replace(SimSettings(), world=world, width=width, height=height))
     try:
         frames, durations = [], []
         for pose in route_poses(track, count):
@@ -83,7 +102,8 @@ def physics_steps_per_s(world: str, duration_s: float) -> dict[str, Any]:
     """Full simulation ticks (controller, forces, stepSimulation, state, contacts) per wall second, and bare
     ``stepSimulation`` calls per second, in ``world`` with the vehicle taking off (no rendering)."""
     track = load_track(world)
-    sim = Simulation(track, dataclasses.replace(SimSettings(), world=world))
+    with quiet_c_stdout():
+        sim = Simulation(track, dataclasses.replace(SimSettings(), world=world))
     try:
         ticks, started = 0, time.perf_counter()
         while time.perf_counter() - started < duration_s:

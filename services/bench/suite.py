@@ -172,6 +172,11 @@ def _load(load: Any) -> str:
     return "load " + "/".join(f"{v:.1f}" for v in load) if load else ""
 
 
+def _cores(cpu: dict[str, Any]) -> str:
+    flying = cpu.get("while_flying") or {}
+    return f"{_f(flying.get('cores_used'), 2)} cores while flying ({_f(cpu.get('cores_used'), 2)} over the whole run)"
+
+
 def format_table(results: dict[str, Any]) -> str:
     m = results["machine"]
     v = m["versions"]
@@ -227,7 +232,7 @@ def format_table(results: dict[str, Any]) -> str:
                      f"{_f(rt.get('camera_fps_min'), 0)}/{_f(rt.get('camera_fps_max'), 0)} (paper: {PAPER_FPS}); "
                      f"frame -> command median {_f(rt.get('latency_frame_to_cmd_ms_median'), 1)} ms, p99 "
                      f"{_f(rt.get('latency_frame_to_cmd_ms_p99'), 1)} ms; completed {_f(rt.get('completed'))}; "
-                     f"CPU {_f(rt['cpu']['cores_used'], 2)} cores   load {_load(rt['load']['before'])[5:]} -> "
+                     f"CPU {_cores(rt['cpu'])}   load {_load(rt['load']['before'])[5:]} -> "
                      f"{_load(rt['load']['after'])[5:]}")
     ls = cl.get("lockstep", {})
     if ls:
@@ -236,22 +241,22 @@ def format_table(results: dict[str, Any]) -> str:
                      f"({_f(ls.get('sim_time_s'), 1)} sim s in {_f(ls.get('wall_time_s'), 1)} wall s); camera "
                      f"{_f(ls.get('camera_fps_mean'), 1)} fps; frame -> command median "
                      f"{_f(ls.get('latency_frame_to_cmd_ms_median'), 1)} ms; completed {_f(ls.get('completed'))}; "
-                     f"CPU {_f(ls['cpu']['cores_used'], 2)} cores   load {_load(ls['load']['before'])[5:]} -> "
+                     f"CPU {_cores(ls['cpu'])}   load {_load(ls['load']['before'])[5:]} -> "
                      f"{_load(ls['load']['after'])[5:]}")
     lines += ["", "5. Fleet, lockstep, each vehicle its own camera_sim, detector and navigator; one monitor"]
     fl = results.get("fleet", {})
     if "skipped" in fl:
         lines.append(f"   skipped: {fl['skipped']}")
     else:
-        lines.append("   N   fps per vehicle (each)          fps in all   CPU cores (camera_sim/detector/navigator/"
-                     "monitor)")
+        lines.append("   N   fps per vehicle (each)          fps in all   CPU cores while flying (camera_sim/detector/"
+                     "navigator/monitor)")
         for count, f in fl.items():
             each = "/".join(_f(x.get("camera_fps_mean"), 1) for x in f["vehicles"].values())
-            by = f["cpu"]["cpu_s_by_service"]
-            wall = max(f["cpu"]["wall_s"], 1e-9)
-            split = "/".join(_f(by.get(s, 0.0) / wall, 2) for s in ("camera_sim", "detector", "navigator", "monitor"))
+            flying = f["cpu"].get("while_flying") or {}
+            by = flying.get("cores_by_service", {})
+            split = "/".join(_f(by.get(s), 2) for s in ("camera_sim", "detector", "navigator", "monitor"))
             lines.append(f"   {count:<3} {_f(f['fps_per_vehicle_mean'], 1):>5} ({each:<22}) {_f(f['fps_total'], 1):>11}"
-                         f"   {_f(f['cpu']['cores_used'], 2)} ({split})   load {_load(f['load']['before'])[5:]} -> "
+                         f"   {_f(flying.get('cores_used'), 2)} ({split})   load {_load(f['load']['before'])[5:]} -> "
                          f"{_load(f['load']['after'])[5:]}")
     lines += ["", "Targets (reported, never enforced)"]
     for t in results.get("targets", []):
