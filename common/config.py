@@ -43,6 +43,9 @@ log = logging.getLogger(__name__)
 
 ZENOH_MODES = ("peer", "client", "router")
 DEFAULT_CONNECT_WAIT_S = 30.0
+# Retry a lost connection (a router or peer that went away) every 0.25 s at first, then at least once a second:
+# Zenoh's default backoff grows to 4 s, so a router back after a 3 s outage was reached only 4-5 s later.
+CONNECT_RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
 _TRUE = {"1", "true", "yes", "on"}
 _FALSE = {"0", "false", "no", "off"}
@@ -102,6 +105,7 @@ def build_zenoh_config(settings: ZenohSettings) -> "zenoh.Config":  # noqa: F821
     config.insert_json5("mode", json.dumps(settings.mode))
     if settings.connect:
         config.insert_json5("connect/endpoints", json.dumps(list(settings.connect)))
+    config.insert_json5("connect/retry", json.dumps(CONNECT_RETRY))
     if settings.listen:
         config.insert_json5("listen/endpoints", json.dumps(list(settings.listen)))
     if not settings.config_file or settings.multicast_scouting:

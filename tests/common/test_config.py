@@ -176,3 +176,8 @@ def test_mode_comes_from_the_zenoh_config_file_unless_given(tmp_path: Path) -> N
     plain_file = tmp_path / "plain.json5"
     plain_file.write_text("{}")
     assert config.load_common(parse(["--zenoh-config", str(plain_file)]), {}).zenoh.mode == "peer"
+
+
+def test_lost_connections_are_retried_at_least_once_a_second() -> None:
+    text = str(config.build_zenoh_config(config.ZenohSettings(mode="client", connect=("tcp/127.0.0.1:7447",))))
+    assert '"period_max_ms":1000' in text.replace(" ", ""), "Zenoh's own backoff grows to 4 s"
