@@ -104,19 +104,6 @@ class PhaseChange:
     reason: str
 
 
-# The pybullet calls of every physics tick (vehicle state, forces, step, contacts).
-HOT_CALLS = ("getBasePositionAndOrientation", "getBaseVelocity", "getMatrixFromQuaternion", "getEulerFromQuaternion",
-             "applyExternalForce", "applyExternalTorque", "stepSimulation", "getContactPoints")
-
-
-def bind_hot_calls(client: BulletClient) -> None:
-    """Look the per-tick pybullet calls up once: ``BulletClient.__getattr__`` builds a new ``functools.partial``
-    (through ``inspect``) on every access, which was about half of a 60 us physics tick. Stored on the instance,
-    the same partials are found without it; the calls and their results are unchanged."""
-    for name in HOT_CALLS:
-        setattr(client, name, getattr(client, name))
-
-
 def airframe_from(settings: SimSettings) -> Airframe:
     return Airframe(drag_n_per_mps=settings.drag_n_per_mps)
 
@@ -140,7 +127,6 @@ class Simulation:
         self.settings = settings
         self._owns_client = client is None
         self._p = client if client is not None else BulletClient(pybullet.DIRECT)
-        bind_hot_calls(self._p)
         self._p.resetSimulation()
         self._p.setGravity(0.0, 0.0, -GRAVITY_MPS2)
         self._p.setTimeStep(1.0 / settings.physics_hz)
