@@ -4,8 +4,8 @@
     python tools/soak.py --minutes 2 --json out.json  # a short check, figures also as JSON
 
 It runs ``mavline up --clock realtime`` on a closed route with a lap or two more than the time allows, so that the
-time limit ends the flight (``--timeout``: the monitor asks to land after that many wall seconds), joins the live system with a Zenoh session of
-its own, and while the flight goes on samples the resident set size (``VmRSS`` in ``/proc/<pid>/status``) of the
+time limit ends the flight (``--timeout``: the monitor asks to land after that many wall seconds), joins the live
+system with a Zenoh session of its own, and while the flight goes on samples the resident set size (``VmRSS`` in ``/proc/<pid>/status``) of the
 launcher and of every service it started. At the end it prints:
 
 - RSS of every process at the start (the first sample once frames flow), after the first minute (Python's allocator

@@ -11,8 +11,8 @@ asks to land.
 
 While no Direction arrives (wall clock), the last command is repeated every 1 / ``repeat_rate_hz`` seconds with its
 own frame_seq, so camera_sim's realtime failsafe never fires; after ``silence_timeout_s`` the repetition is zero
-velocity (hover) instead, and at once when the detector's liveliness token goes away (its process died). Nothing is sent before the first Direction: in lockstep, a made-up answer could be taken for
-the answer to frame 0.
+velocity (hover) instead, and at once when the detector's liveliness token goes away (its process died). Nothing is
+sent before the first Direction: in lockstep, a made-up answer could be taken for the answer to frame 0.
 
 Config keys (services/navigator/settings.py, defaults in default.yaml; env MAVLINE_NAVIGATOR_<KEY>, CLI --key):
 policy, speed_mps, yaw_rate_rps, search_yaw_rate_rps, end_search_s, search_timeout_s, side_deadband,
