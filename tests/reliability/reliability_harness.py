@@ -38,21 +38,37 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-def write_straight_track(path: Path, length_m: float, name: str = "reliability-straight") -> Path:
-    """A mavline-track/1 file: one straight route of ``length_m`` along +x from the take-off point, no obstacles."""
+def write_track(path: Path, points: Sequence[tuple[float, float]], name: str) -> Path:
+    """A mavline-track/1 file: an open route through ``points`` (the first is the take-off point, facing the second),
+    a floor 1.5 m wider than the route on every side, no obstacles."""
+    xs, ys = [p[0] for p in points], [p[1] for p in points]
+    heading_deg = math.degrees(math.atan2(points[1][1] - points[0][1], points[1][0] - points[0][0]))
     track = {
         "format": FORMAT,
         "name": name,
-        "description": f"straight line of {length_m:g} m for the reliability tests",
+        "description": "short route for the reliability tests",
         "source": "tests/reliability",
-        "floor": {"extent_m": [-1.5, -1.5, length_m + 1.5, 1.5], "rgb": [178, 178, 178]},
-        "lines": [{"role": "route", "points": [[0.0, 0.0], [length_m, 0.0]], "closed": False, "width_m": 0.10,
+        "floor": {"extent_m": [min(xs) - 1.5, min(ys) - 1.5, max(xs) + 1.5, max(ys) + 1.5], "rgb": [178, 178, 178]},
+        "lines": [{"role": "route", "points": [list(p) for p in points], "closed": False, "width_m": 0.10,
                    "rgb": [255, 215, 0]}],
-        "start": {"x": 0.0, "y": 0.0, "yaw_deg": 0.0},
+        "start": {"x": points[0][0], "y": points[0][1], "yaw_deg": heading_deg},
         "obstacles": [],
     }
     path.write_text(json.dumps(track))
     return path
+
+
+def write_straight_track(path: Path, length_m: float) -> Path:
+    """One straight route of ``length_m`` along +x from the take-off point."""
+    return write_track(path, [(0.0, 0.0), (length_m, 0.0)], "reliability-straight")
+
+
+def write_bend_track(path: Path, leg_m: float, bend_deg: float = 45.0) -> Path:
+    """Two legs of ``leg_m``: along +x, then a left bend of ``bend_deg`` (env1's corners are 45-degree bends)."""
+    bend = math.radians(bend_deg)
+    corner = (leg_m, 0.0)
+    end = (leg_m + leg_m * math.cos(bend), leg_m * math.sin(bend))
+    return write_track(path, [(0.0, 0.0), corner, end], "reliability-bend")
 
 
 @dataclass(frozen=True)

@@ -35,8 +35,8 @@ class Case:
 @pytest.fixture(scope="module")
 def files(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, str]]:
     folder = tmp_path_factory.mktemp("bad")
-    (folder / "malformed.json").write_text('{"format": "mavline-track/1", "name": "x", "floor": {"extent_m": [0, 0, 1]},'
-                                           ' "lines": [], "start": {"x": 0, "y": 0, "yaw_deg": 0}}')
+    (folder / "malformed.json").write_text('{"format": "mavline-track/1", "name": "x", "floor": {"extent_m": '
+                                           '[0, 0, 1]}, "lines": [], "start": {"x": 0, "y": 0, "yaw_deg": 0}}')
     (folder / "binary.json").write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff\xfe")
     (folder / "truncated.json").write_text('{"format": "mavline-track/1", "lines": [')
     (folder / "a-directory.json").mkdir()
