@@ -125,7 +125,7 @@ def describe_open_error(exc: Exception, settings: ZenohSettings) -> str:
         return f"cannot listen on {', '.join(settings.listen) or 'the configured endpoint'}: address already in use"
     if "Unable to connect" in text:
         return (f"cannot reach {', '.join(settings.connect) or 'the configured router'}: nothing answered within "
-                f"{settings.connect_wait_s:g} s")
+                f"{settings.connect_wait_s:g} s (--connect-timeout S waits longer)")
     first_line = text.splitlines()[0] if text else type(exc).__name__
     # Zenoh appends " at /path/to/source.rs:LINE." to its messages: of no use to the reader.
     return f"cannot open the Zenoh session: {first_line.split(' at /')[0]}"

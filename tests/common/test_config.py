@@ -152,7 +152,7 @@ def test_open_errors_are_one_readable_line() -> None:
         "cannot listen on tcp/127.0.0.1:7447: address already in use")
     unreachable = Exception("Unable to connect to any of [Single(tcp/127.0.0.1:1)]. Timeout! at /root/z.rs:388.")
     assert config.describe_open_error(unreachable, settings) == (
-        "cannot reach tcp/127.0.0.1:1: nothing answered within 3 s")
+        "cannot reach tcp/127.0.0.1:1: nothing answered within 3 s (--connect-timeout S waits longer)")
     other = Exception("Something odd at /root/.cargo/w.rs:1.\nsecond line")
     assert config.describe_open_error(other, settings) == "cannot open the Zenoh session: Something odd"
 
