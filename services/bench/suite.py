@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from common import config
+from common.track import TrackError, load_track
 from services.bench.stats import load_average, machine
 
 PAPER_FPS = 2.8  # Soh & Ho's system, frames per second
@@ -266,7 +268,10 @@ def format_table(results: dict[str, Any]) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mavline bench", description=__doc__.split("\n\n")[0])
+    parser = config.CommandLineParser(
+        prog="mavline bench",
+        description="Benchmarks: the detector against the paper's pipeline, render cost, Zenoh latency, the closed "
+                    "loop and a fleet; a table on stdout (progress on stderr), optionally JSON. Never fails on timing.")
     parser.add_argument("--quick", action="store_true",
                         help="about a minute: shorter micro-benchmarks, 15 s of lockstep, no real-time or fleet flight")
     parser.add_argument("--json", metavar="FILE", help="also write every figure to FILE as JSON")
@@ -278,6 +283,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    try:
+        load_track(args.world)
+    except TrackError as exc:
+        print(f"mavline bench: error: {exc}", file=sys.stderr)
+        return 2
     overrides: dict[str, Any] = {"world": args.world,
                                  "runs_dir": Path(args.runs_dir) if args.runs_dir else None}
     plan = BenchPlan.quick_plan(**overrides) if args.quick else BenchPlan(**overrides)
