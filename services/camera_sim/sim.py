@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import enum
 import math
+import signal
 from dataclasses import dataclass
 
 import numpy as np
@@ -118,6 +119,17 @@ def camera_spec_from(settings: SimSettings) -> CameraSpec:
                       pitch_deg=settings.pitch_deg, mount_offset_m=(0.0, 0.0, -settings.camera_drop_m))
 
 
+def _connect_direct() -> BulletClient:
+    """A headless pybullet client, made with SIGINT/SIGTERM held back: a stop request arriving half-way through
+    BulletClient's constructor would leave an object whose __del__ prints a traceback at exit."""
+    held = {signal.SIGINT, signal.SIGTERM}
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        return BulletClient(pybullet.DIRECT)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 class Simulation:
     """The simulated flight. Owns its pybullet client unless one is passed in; call :meth:`close` when done."""
 
@@ -126,7 +138,7 @@ class Simulation:
         self.track = track
         self.settings = settings
         self._owns_client = client is None
-        self._p = client if client is not None else BulletClient(pybullet.DIRECT)
+        self._p = client if client is not None else _connect_direct()
         self._p.resetSimulation()
         self._p.setGravity(0.0, 0.0, -GRAVITY_MPS2)
         self._p.setTimeStep(1.0 / settings.physics_hz)

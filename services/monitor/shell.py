@@ -57,8 +57,9 @@ log = logging.getLogger(__name__)
 DEFAULTS = Path(__file__).resolve().parent / "default.yaml"
 TICK_NS = NS_PER_S  # stats, rates.csv and the status line: once a second of wall time
 # After the flight ends, keep listening this long before writing metrics: the detections and commands of the last
-# frames are still on their way (topics are not ordered with respect to each other).
-END_SETTLE_NS = 300_000_000
+# frames are still on their way (topics are not ordered with respect to each other, and on a loaded 2-core machine
+# the last frames were seen to arrive more than 0.3 s after the final state).
+END_SETTLE_NS = 1_000_000_000
 ALIVE = "alive"
 MCAP_FILE = "flight.mcap"
 
