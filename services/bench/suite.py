@@ -12,6 +12,7 @@ Sections (every one is in the JSON; a section that did not run holds ``{"skipped
     fleet         --vehicles 1, 2, 4 in lockstep: frames per second per vehicle and in all, CPU used
     targets       where each figure stands against the issue's targets (the run never fails on them)
 
+``--only PART[,PART]`` (micro, transport, closed_loop, fleet) runs some parts only, to take noisy figures again.
 ``--quick`` (about a minute) shortens the micro-benchmarks, flies lockstep for 15 wall seconds only and skips the
 real-time flight and the fleet; the full run takes about ten minutes. Benchmarks print figures; they never fail on
 timing: the exit code is 0 unless the suite itself broke.
@@ -35,6 +36,7 @@ from services.bench.stats import load_average, machine
 PAPER_FPS = 2.8  # Soh & Ho's system, frames per second
 FORMAT = "mavline-bench/1"
 DEFAULT_SIZES = ((160, 120), (320, 240), (640, 480))
+PARTS = ("micro", "transport", "closed_loop", "fleet")  # what --only may name
 
 
 @dataclass(frozen=True)
@@ -43,6 +45,7 @@ class BenchPlan:
 
     quick: bool = False
     world: str = "env1"
+    micro: bool = True  # detector, render and physics
     sizes: tuple[tuple[int, int], ...] = DEFAULT_SIZES
     frames_per_size: int = 30  # distinct rendered frames (and render timings) per size
     detector_repeats: int = 600  # frames processed by each detector per size
@@ -70,10 +73,16 @@ def run_suite(plan: BenchPlan, progress: Any = print) -> dict[str, Any]:
     from services.bench.transport import run_transport
 
     results: dict[str, Any] = {"format": FORMAT, "quick": plan.quick, "machine": machine(), "world": plan.world}
-    progress(f"micro-benchmarks: render, physics, detector at {', '.join(f'{w}x{h}' for w, h in plan.sizes)} ...")
-    results.update(run_micro(plan.world, plan.sizes, plan.frames_per_size, plan.detector_repeats, plan.physics_s))
-    progress(f"Zenoh transport: {plan.transport_frames} frames peer to peer, then through a router ...")
-    results["transport"] = run_transport(plan.transport_frames)
+    if plan.micro:
+        progress(f"micro-benchmarks: render, physics, detector at {', '.join(f'{w}x{h}' for w, h in plan.sizes)} ...")
+        results.update(run_micro(plan.world, plan.sizes, plan.frames_per_size, plan.detector_repeats, plan.physics_s))
+    else:
+        results.update({name: {"skipped": "not asked for (--only)"} for name in ("detector", "render", "physics")})
+    if plan.transport_frames:
+        progress(f"Zenoh transport: {plan.transport_frames} frames peer to peer, then through a router ...")
+        results["transport"] = run_transport(plan.transport_frames)
+    else:
+        results["transport"] = {"skipped": "not asked for (--only)"}
     flights_wanted = plan.realtime_flight or plan.lockstep_flight or plan.fleet_counts
     if flights_wanted:
         from services.bench.flights import run_closed_loop, run_fleet, temporary_runs_dir
@@ -174,6 +183,12 @@ def _load(load: Any) -> str:
     return "load " + "/".join(f"{v:.1f}" for v in load) if load else ""
 
 
+def _measured(results: dict[str, Any], section: str) -> dict[str, Any]:
+    """A section's figures, or {} when it is missing or was skipped."""
+    data = results.get(section) or {}
+    return {} if "skipped" in data else data
+
+
 def _cores(cpu: dict[str, Any]) -> str:
     flying = cpu.get("while_flying") or {}
     return f"{_f(flying.get('cores_used'), 2)} cores while flying ({_f(cpu.get('cores_used'), 2)} over the whole run)"
@@ -193,29 +208,34 @@ def format_table(results: dict[str, Any]) -> str:
         f"1. Detector per frame, rendered {results.get('world')} frames (ms)",
         "   size       shipped median   p99 | baseline median   p99 | baseline/shipped | line found shipped/baseline",
     ]
-    for size, d in results.get("detector", {}).items():
+    detector, render = _measured(results, "detector"), _measured(results, "render")
+    if not detector:
+        lines.append("   skipped")
+    for size, d in detector.items():
         s, b = d["shipped"], d["baseline"]
         lines.append(f"   {size:<9}  {_f(s['median_ms'], 3):>14} {_f(s['p99_ms'], 3):>5} | {_f(b['median_ms'], 3):>15}"
                      f" {_f(b['p99_ms'], 3):>5} | {_f(d['speedup_vs_baseline'], 2):>16} | "
                      f"{_f(100 * s['found_frac'], 0)} % / {_f(100 * b['found_frac'], 0)} %   {_load(d.get('load'))}")
     lines.append("   stage medians (ms)   threshold  morphology  canny  hough  filter")
-    for size, d in results.get("detector", {}).items():
+    for size, d in detector.items():
         for name in ("shipped", "baseline"):
             st = d[name]["stages_median_ms"]
             lines.append(f"   {size:<9} {name:<9} {_f(st['threshold'], 3):>10} {_f(st['morphology'], 3):>11} "
                          f"{_f(st['canny'], 3):>6} {_f(st['hough'], 3):>6} {_f(st['filter'], 3):>7}")
     lines += ["", "2. Onboard camera render (TinyRenderer, CPU) and physics",
               "   size       median ms   p99 ms   frames/s one core can render"]
-    for size, r in results.get("render", {}).items():
+    if not render:
+        lines.append("   skipped")
+    for size, r in render.items():
         lines.append(f"   {size:<9}  {_f(r['median_ms'], 2):>9} {_f(r['p99_ms'], 2):>8}   "
                      f"{_f(r['max_fps_one_core'], 1):>6}   {_load(r.get('load'))}")
-    ph = results.get("physics", {})
+    ph = _measured(results, "physics")
     if ph:
         lines.append(f"   physics: {_f(ph['ticks_per_s'], 0)} full ticks/s ({_f(ph['tick_ms_per_frame'], 2)} ms per "
                      f"frame of {ph['physics_hz'] // 30} ticks), bare stepSimulation {_f(ph['bare_steps_per_s'], 0)}"
                      f"/s   {_load(ph.get('load'))}")
-    tr = results.get("transport", {})
-    lines += ["", f"3. Zenoh transport, one way, {tr.get('frame', '')} at 30 Hz, two processes",
+    tr = _measured(results, "transport")
+    lines += ["", f"3. Zenoh transport, one way, {tr.get('frame', '(skipped)')} at 30 Hz, two processes",
               "   route    median ms   p99 ms   max ms   received"]
     for route in ("peer", "router"):
         t = tr.get(route)
@@ -276,6 +296,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="about a minute: shorter micro-benchmarks, 15 s of lockstep, no real-time or fleet flight")
     parser.add_argument("--json", metavar="FILE", help="also write every figure to FILE as JSON")
     parser.add_argument("--world", default="env1", help="world to render and fly (default env1)")
+    parser.add_argument("--only", metavar="PART[,PART]",
+                        help=f"run only these parts ({', '.join(PARTS)}), e.g. to take noisy figures again when the "
+                             "machine is quieter")
     parser.add_argument("--runs-dir", metavar="DIR",
                         help="keep the flights' run folders in DIR (default: a temporary folder, removed after)")
     return parser
@@ -290,6 +313,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     overrides: dict[str, Any] = {"world": args.world,
                                  "runs_dir": Path(args.runs_dir) if args.runs_dir else None}
+    if args.only:
+        parts = [part.strip() for part in args.only.split(",") if part.strip()]
+        unknown = [part for part in parts if part not in PARTS]
+        if unknown or not parts:
+            print(f"mavline bench: error: --only {args.only}: choose from {', '.join(PARTS)}", file=sys.stderr)
+            return 2
+        base = BenchPlan.quick_plan() if args.quick else BenchPlan()
+        overrides.update(micro="micro" in parts,
+                         transport_frames=base.transport_frames if "transport" in parts else 0,
+                         realtime_flight=base.realtime_flight and "closed_loop" in parts,
+                         lockstep_flight="closed_loop" in parts,
+                         fleet_counts=base.fleet_counts if "fleet" in parts else ())
     plan = BenchPlan.quick_plan(**overrides) if args.quick else BenchPlan(**overrides)
 
     def progress(text: str) -> None:

@@ -109,3 +109,12 @@ def test_the_quick_plan_skips_the_long_flights() -> None:
     assert plan.quick and not plan.realtime_flight and plan.fleet_counts == ()
     assert plan.lockstep_timeout_s is not None
     assert np.prod(BenchPlan().sizes[1]) == 320 * 240
+
+
+def test_only_some_parts_leaves_the_others_marked_skipped() -> None:
+    plan = BenchPlan(micro=False, transport_frames=0, realtime_flight=False, lockstep_flight=False, fleet_counts=())
+    results = run_suite(plan, progress=lambda text: None)
+    for section in ("detector", "render", "physics", "transport", "closed_loop", "fleet"):
+        assert "skipped" in results[section], section
+    assert all(t["status"] == "not measured" for t in results["targets"])
+    assert "skipped" in format_table(results)
