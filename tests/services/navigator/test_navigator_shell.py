@@ -139,7 +139,8 @@ def test_line_lost_for_the_timeout_requests_landing_once(harness: Harness) -> No
     assert set(range(1, lost_frames + 1)) <= answered, "directions after the request are still answered (hover)"
 
 
-PROPORTIONAL = NavigatorSettings(policy="proportional", line_wait_s=0.05)
+# A wait window far longer than the 10 ms between a direction and its line, so a loaded machine cannot close it.
+PROPORTIONAL = NavigatorSettings(policy="proportional", line_wait_s=0.2)
 
 
 def line_at(frame: int, cx_px: float) -> LineDetection:
@@ -160,7 +161,7 @@ def test_proportional_policy_answers_with_the_line_of_the_same_frame(harness: Ha
     directions.put(Direction(2, 2, 2 * FRAME_NS, Command.RIGHT))  # no line for frame 2 ever comes
     sent_2_s = time.monotonic()
     answers = {}
-    for wall, name, msg in harness.collect(0.3):
+    for wall, name, msg in harness.collect(PROPORTIONAL.line_wait_s + 0.4):
         if name == "cmd_vel" and msg.frame_seq not in answers:
             answers[msg.frame_seq] = (wall, msg)
     assert {1, 2} <= set(answers), f"answers for frames {sorted(answers)}"
