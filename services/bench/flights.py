@@ -109,8 +109,8 @@ class ProcessTreeCpu:
             ticks = _cpu_ticks(pid)
             if ticks is None:
                 continue
-            if pid not in self.labels:
-                self.labels[pid] = _label(pid)
+            # Read every time: a child caught between fork and exec still shows its parent's command line.
+            self.labels[pid] = _label(pid)
             self.ticks[pid] = ticks
             pending += _children(pid)
         self.history.append((time.time(), dict(self.ticks)))
