@@ -62,6 +62,8 @@ def _label(pid: int) -> str:
     except OSError:
         return str(pid)
     words = [word.decode(errors="replace") for word in argv if word]
+    if not words:
+        return ""  # a zombie: its command line is gone
     if "-m" in words and words.index("-m") + 1 < len(words):
         module = words[words.index("-m") + 1]
         service = module.removeprefix("services.").split(".")[-1] if module.startswith("services.") else module
@@ -109,8 +111,11 @@ class ProcessTreeCpu:
             ticks = _cpu_ticks(pid)
             if ticks is None:
                 continue
-            # Read every time: a child caught between fork and exec still shows its parent's command line.
-            self.labels[pid] = _label(pid)
+            # Read every time: a child caught between fork and exec still shows its parent's command line. An exited
+            # process (a zombie until reaped) has an empty one: it keeps the label it had.
+            label = _label(pid)
+            if label or pid not in self.labels:
+                self.labels[pid] = label or str(pid)
             self.ticks[pid] = ticks
             pending += _children(pid)
         self.history.append((time.time(), dict(self.ticks)))

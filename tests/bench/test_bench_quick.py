@@ -101,6 +101,7 @@ def test_cpu_of_a_process_tree_is_counted() -> None:
         time.sleep(0.05)
     figures = cpu.result()
     assert figures["processes"] == 2, figures  # the child and its grandchild
+    assert all(label for label in figures["cpu_s_by_process"]), "every process keeps a label, exited ones too"
     assert figures["cpu_s_total"] > 0.0 and figures["wall_s"] > 0.0
 
 
