@@ -198,8 +198,12 @@ def fly(up_args: list[str], runs_dir: Path, name: str) -> FlightResult:
 
 def flying_span(run_dir: Path, metrics: dict[str, Any]) -> tuple[float, float] | None:
     """(start, end) epoch seconds during which every vehicle of the run flew, from each vehicle's metrics.json: it is
-    written shortly after its flight ended (0.3 s of settling, then the recording is closed) and ``wall_time_s``
-    after its first state. FLYING_MARGIN_S is cut from both ends so that neither start-up nor landing leaks in."""
+    written shortly after its flight ended (the monitor's END_SETTLE_NS of listening, then the recording is closed)
+    and ``wall_time_s`` after its first state. FLYING_MARGIN_S more is cut from both ends so that neither start-up
+    nor the landed vehicle leaks in."""
+    from services.monitor.shell import END_SETTLE_NS  # the monitor's own figure, should it change again
+
+    settle_s = END_SETTLE_NS / 1e9
     vehicles = metrics.get("vehicles") if "vehicles" in metrics else {None: metrics}
     spans = []
     for vehicle_id, vehicle_metrics in (vehicles or {}).items():
@@ -211,8 +215,8 @@ def flying_span(run_dir: Path, metrics: dict[str, Any]) -> tuple[float, float] |
             return None
         if wall is None:
             return None
-        end = written - FLYING_MARGIN_S
-        spans.append((written - wall + FLYING_MARGIN_S, end))
+        flight_end = written - settle_s
+        spans.append((flight_end - wall + FLYING_MARGIN_S, flight_end - FLYING_MARGIN_S))
     if not spans:
         return None
     start, end = max(s for s, _ in spans), min(e for _, e in spans)
