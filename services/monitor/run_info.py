@@ -105,3 +105,14 @@ def launch_info(command: Sequence[str], services: Mapping[str, Sequence[str]], e
                 entry["error"] = str(exc)
         entries[name] = entry
     return {"format": LAUNCH_FORMAT, "command": list(command), "python": sys.executable, "services": entries}
+
+
+def vehicle_launch(launch: Mapping[str, Any], vehicle_id: str) -> dict[str, Any]:
+    """One vehicle's view of a fleet's launch.json: its own processes (``camera_sim/<id>`` ...) and the shared ones
+    (the monitor) under their plain service names, as a single vehicle's launch.json has them, for its report."""
+    services: dict[str, Any] = {}
+    for name, entry in launch.get("services", {}).items():
+        service, _, owner = name.partition("/")
+        if owner in ("", vehicle_id):
+            services[service] = entry
+    return {**launch, "services": services, "fleet_vehicle": vehicle_id}

@@ -28,6 +28,7 @@ plus the connection flags of common/config.py. See docs/monitor.md.
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import sys
 import time
@@ -47,7 +48,7 @@ from services.monitor.progress import bar
 from services.monitor.rates import NS_PER_S, TopicRates
 from services.monitor.record import RunFolder, auto_run_dir, write_json
 from services.monitor.recording import McapRecorder
-from services.monitor.run_info import run_info
+from services.monitor.run_info import run_info, vehicle_launch
 from services.monitor.settings import MonitorSettings
 from services.monitor.snapshot import FrameChooser
 from services.monitor.stats import FlightStats, FrameLog, FrameRecord, RunEnd, fleet_metrics, progress_pct
@@ -62,6 +63,7 @@ TICK_NS = NS_PER_S  # stats, rates.csv and the status line: once a second of wal
 END_SETTLE_NS = 1_000_000_000
 ALIVE = "alive"
 MCAP_FILE = "flight.mcap"
+LAUNCH_FILE = "launch.json"
 
 
 class MonitorLoop:
@@ -402,6 +404,15 @@ def run_fleet(node: Node, settings: MonitorSettings, vehicle_ids: Sequence[str])
     loops = {vehicle_id: MonitorLoop(node, dataclasses.replace(settings, run_dir=str(base / vehicle_id)), track,
                                      start_wall_ns, vehicle_id=vehicle_id)
              for vehicle_id in vehicle_ids}
+    launch_file = base / LAUNCH_FILE  # written by mavline up before it started us: each vehicle's report shows it
+    try:
+        launch = json.loads(launch_file.read_text()) if launch_file.is_file() else None
+    except (OSError, json.JSONDecodeError) as exc:
+        log.warning("could not read %s: %s", launch_file, exc)
+        launch = None
+    if launch is not None:
+        for vehicle_id in loops:
+            write_json(base / vehicle_id, LAUNCH_FILE, vehicle_launch(launch, vehicle_id))
     assert node.session is not None, "use Node as a context manager"
     # The node's own token covers its --id; each other vehicle's services see their monitor come and go as well.
     tokens = [node.session.liveliness().declare_token(topics.alive_key(vehicle_id, "monitor"))

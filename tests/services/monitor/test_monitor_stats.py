@@ -294,3 +294,14 @@ def test_fleet_metrics_add_up_the_vehicles() -> None:
     assert metrics["totals"]["realtime_factor_min"] == pytest.approx(0.8)
     assert metrics["vehicles"]["mav1"] is two
     assert fleet_metrics("env1", {"mav0": one}, 1.0)["completed"]
+
+
+def test_a_fleet_vehicle_sees_its_own_processes_in_launch_json() -> None:
+    from services.monitor.run_info import vehicle_launch
+
+    launch = {"format": "mavline-launch/1", "command": ["mavline", "up", "--vehicles", "2"],
+              "services": {"camera_sim/mav0": {"argv": ["a"]}, "camera_sim/mav1": {"argv": ["b"]},
+                           "detector/mav1": {"argv": ["c"]}, "monitor": {"argv": ["m"]}}}
+    mine = vehicle_launch(launch, "mav1")
+    assert mine["services"] == {"camera_sim": {"argv": ["b"]}, "detector": {"argv": ["c"]}, "monitor": {"argv": ["m"]}}
+    assert mine["command"] == launch["command"] and mine["fleet_vehicle"] == "mav1"
