@@ -73,7 +73,7 @@ class NavigatorLoop:
         if self.waiting is not None:
             self._answer(self.waiting)  # its line never came; the newer direction must not wait behind it
         line = self.latest_line
-        if self.pair_with_line and line is not None and line.frame_seq < direction.frame_seq:
+        if self.pair_with_line and (line is None or line.frame_seq < direction.frame_seq):
             self.waiting, self.waiting_deadline_s = direction, now_s + self.settings.line_wait_s
             return
         self._answer(direction)
