@@ -40,6 +40,7 @@ log = logging.getLogger(__name__)
 FORMAT = "mavline-recording/1"
 METADATA_NAME = "mavline"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+CHUNK_SIZE_BYTES = 4 * 1024 * 1024
 COMPRESSIONS = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none": None}
 
 
@@ -92,7 +93,10 @@ class McapRecorder:
         self.every_nth_frame = every_nth_frame
         self._context = foxglove.Context()
         # One compression thread: the machine is shared with the loop, and frames of flat colour compress fast.
-        options = MCAPWriteOptions(compression=COMPRESSIONS[compression], compression_threads=0)
+        # 4 MB chunks (the SDK's default is 1 MB, four 320x240 frames): the writer keeps an index entry per chunk
+        # in memory for the summary, about 240 bytes each, so 1 MB chunks grew the monitor by ~60 bytes a frame.
+        options = MCAPWriteOptions(compression=COMPRESSIONS[compression], compression_threads=0,
+                                   chunk_size=CHUNK_SIZE_BYTES)
         try:
             self._writer = foxglove.open_mcap(path, allow_overwrite=True, context=self._context,
                                               writer_options=options)
@@ -101,7 +105,10 @@ class McapRecorder:
         self._channels = FoxgloveChannels(self._context, vehicle_id)
         self._frames_written = 0
         self._frames_skipped = 0
-        self._frame_write_s: list[float] = []
+        # A running sum and maximum rather than every frame's time: the recorder may run for hours.
+        self._frame_writes = 0
+        self._frame_write_total_s = 0.0
+        self._frame_write_max_s = 0.0
         self._closed = False
 
     @property
@@ -119,7 +126,10 @@ class McapRecorder:
             keep_pixels = message.seq % self.every_nth_frame == 0
             started = time.perf_counter()
             self._channels.log(message, with_image=keep_pixels)
-            self._frame_write_s.append(time.perf_counter() - started)
+            took_s = time.perf_counter() - started
+            self._frame_writes += 1
+            self._frame_write_total_s += took_s
+            self._frame_write_max_s = max(self._frame_write_max_s, took_s)
             if keep_pixels:
                 self._frames_written += 1
             else:
@@ -137,14 +147,14 @@ class McapRecorder:
                       "every_nth_frame": str(self.every_nth_frame), **(metadata or {})}
             self._writer.write_metadata(METADATA_NAME, record)
             self._writer.close()
-        write_ms = [s * 1000.0 for s in self._frame_write_s]
+        writes = self._frame_writes
         return RecorderStats(
             path=self.path,
             channel_counts=dict(self._channels.counts),
             frames_written=self._frames_written,
             frames_skipped=self._frames_skipped,
-            write_ms_per_frame_mean=sum(write_ms) / len(write_ms) if write_ms else None,
-            write_ms_per_frame_max=max(write_ms) if write_ms else None,
+            write_ms_per_frame_mean=self._frame_write_total_s * 1e3 / writes if writes else None,
+            write_ms_per_frame_max=self._frame_write_max_s * 1e3 if writes else None,
             size_bytes=self.path.stat().st_size if self.path.exists() else None,
         )
 

@@ -6,6 +6,7 @@ clock, sim times as the messages' ``stamp_ns``).
 
 from __future__ import annotations
 
+import array
 import collections
 import math
 from collections.abc import Sequence
@@ -39,9 +40,30 @@ class Summary:
     max: float | None = None
 
 
-def summarize(values: Sequence[float] | np.ndarray) -> Summary:
+class FloatSeries:
+    """A growing series of floats stored as packed doubles: 8 bytes a value, where a list of Python floats takes 32.
+
+    The monitor keeps a few values per camera frame for the end-of-run percentiles; over a long flight (108,000
+    frames an hour) the list form was most of its memory growth.
+    """
+
+    def __init__(self) -> None:
+        self._values = array.array("d")
+
+    def append(self, value: float) -> None:
+        self._values.append(value)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def to_numpy(self) -> np.ndarray:
+        """The values as a float64 array (a copy: the series may keep growing)."""
+        return np.array(self._values, dtype=float)
+
+
+def summarize(values: Sequence[float] | np.ndarray | FloatSeries) -> Summary:
     """Mean, RMS, median, 95th and 99th percentile (linear interpolation), min and max of ``values``."""
-    data = np.asarray(values, dtype=float)
+    data = values.to_numpy() if isinstance(values, FloatSeries) else np.asarray(values, dtype=float)
     if data.size == 0:
         return Summary(0)
     return Summary(
@@ -288,16 +310,16 @@ class FlightStats:
     end_stamp_ns: int | None = None
     first_state_wall_ns: int | None = None
     end_wall_ns: int | None = None
-    xte_follow_m: list[float] = field(default_factory=list)
-    alt_follow_m: list[float] = field(default_factory=list)
+    xte_follow_m: FloatSeries = field(default_factory=FloatSeries)
+    alt_follow_m: FloatSeries = field(default_factory=FloatSeries)
     lost_line_events: int = 0
     camera_frames: int = 0
     camera_frames_missed: int = 0
     frames_without_line: int = 0
     frames_without_cmd: int = 0
     cmd_late_frames: int = 0
-    cmd_latency_ms: list[float] = field(default_factory=list)
-    line_latency_ms: list[float] = field(default_factory=list)
+    cmd_latency_ms: FloatSeries = field(default_factory=FloatSeries)
+    line_latency_ms: FloatSeries = field(default_factory=FloatSeries)
     rate_samples_hz: dict[str, list[float]] = field(default_factory=lambda: collections.defaultdict(list))
     sim_rate_samples_hz: dict[str, list[float]] = field(default_factory=lambda: collections.defaultdict(list))
     _last_found: bool | None = field(default=None, init=False, repr=False)
@@ -359,7 +381,7 @@ class FlightStats:
         end_ns = self.end_stamp_ns if self.end_stamp_ns is not None else self.last_stamp_ns
         xte = summarize(self.xte_follow_m)
         alt = summarize(self.alt_follow_m)
-        alt_err = summarize(np.asarray(self.alt_follow_m) - self.target_altitude_m)
+        alt_err = summarize(self.alt_follow_m.to_numpy() - self.target_altitude_m)
         camera = summarize(self.rate_samples_hz.get("camera", []))
         camera_sim = summarize(self.sim_rate_samples_hz.get("camera", []))
         cmd_latency = summarize(self.cmd_latency_ms)
