@@ -26,7 +26,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -41,17 +40,12 @@ import zenoh
 
 from common import config, topics
 from common.track import load_track
+from services.bench.transport import free_port
 
 SAMPLE_PERIOD_S = 10.0
 MINUTE_S = 60.0
 NOMINAL_SPEED_MPS = 0.2  # the navigator's default: how far the time limit lets the vehicle fly
 AFTER_FLIGHT_S = 240.0  # landing, metrics and the report of a long flight: wait this long after the time limit
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def rss_mb(pid: int) -> float | None:

@@ -5,11 +5,8 @@ from __future__ import annotations
 import collections
 import json
 import os
-import signal
-import socket
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -17,16 +14,11 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from common import config, topics
-from common.messages import Message, MessageError
+from common import config
+from common.messages import Message
+from support.zenoh_sessions import TopicInbox, free_port, stop_processes
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 class LiveSystem:
@@ -43,38 +35,20 @@ class LiveSystem:
         self.received: dict[str, list[Message]] = collections.defaultdict(list)
         self.invalid: collections.Counter[str] = collections.Counter()
         self.arrivals: dict[str, list[float]] = collections.defaultdict(list)
-        self._lock = threading.Lock()
-        self._queue: collections.deque = collections.deque()
         self.processes: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
         zenoh_settings = config.ZenohSettings(listen=(self.endpoint,))
         self.session = zenoh.open(config.build_zenoh_config(zenoh_settings))
-        self._subscribers = [
-            self.session.declare_subscriber(topic.key(vehicle_id), self._make_callback(topic))
-            for topic in topics.TOPICS
-            if topic is not topics.CAMERA_IMAGE
-        ]
         self.frames_seen = 0
-        self._subscribers.append(
-            self.session.declare_subscriber(topics.CAMERA_IMAGE.key(vehicle_id), self._count_frame)
-        )
+        self._inbox = TopicInbox(self.session, vehicle_id, self._count_frame)
 
     def _count_frame(self, sample: zenoh.Sample) -> None:
         self.frames_seen += 1  # frames are big: count them here, decode none
 
-    def _make_callback(self, topic: topics.Topic):
-        def callback(sample: zenoh.Sample) -> None:
-            self._queue.append((topic, sample.payload.to_bytes(), time.monotonic()))
-
-        return callback
-
     def drain(self) -> None:
         """Decode what the callbacks queued (decoding happens here, outside Zenoh's threads)."""
-        while self._queue:
-            topic, payload, arrived = self._queue.popleft()
-            try:
-                message = topic.message.decode(payload)
-            except MessageError:
+        for topic, message, arrived in self._inbox.drain():
+            if message is None:
                 self.invalid[topic.name] += 1
                 continue
             self.received[topic.name].append(message)
@@ -119,17 +93,8 @@ class LiveSystem:
         return self.processes[service].wait(timeout_s)
 
     def close(self) -> None:
-        for proc in self.processes.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-        for proc in self.processes.values():
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        for subscriber in self._subscribers:
-            subscriber.undeclare()
+        stop_processes(self.processes.values())
+        self._inbox.undeclare()
         self.session.close()
 
 

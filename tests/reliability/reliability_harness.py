@@ -13,10 +13,8 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -24,18 +22,14 @@ from pathlib import Path
 
 import zenoh
 
-from common import config, topics
-from common.messages import Message, MessageError, Phase, VehicleState
+from common import config
+from common.messages import Message, Phase, VehicleState
 from common.track import FORMAT
+from support.zenoh_sessions import free_port  # noqa: F401 - the reliability tests import it from here
+from support.zenoh_sessions import TopicInbox, loopback_endpoint, stop_processes
 
 REPO = Path(__file__).resolve().parents[2]
 HOVER_SPEED_MPS = 0.05  # camera_sim's own threshold: under it a braking vehicle latches the position it holds
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def write_track(path: Path, points: Sequence[tuple[float, float]], name: str) -> Path:
@@ -88,42 +82,25 @@ class Flight:
         self.vehicle_id = vehicle_id
         self.mode = mode
         if router is None:
-            self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+            self.endpoint = loopback_endpoint()
             zenoh_settings = config.ZenohSettings(listen=(self.endpoint,))
         else:
             self.endpoint = router
             zenoh_settings = config.ZenohSettings(mode=mode, connect=(router,))
         self.session = zenoh.open(config.build_zenoh_config(zenoh_settings))
-        self._lock = threading.Lock()
-        self._queue: collections.deque[tuple[topics.Topic, bytes, float]] = collections.deque()
         self.received: dict[str, list[Arrival]] = collections.defaultdict(list)
         self.camera_payloads: collections.deque[tuple[float, bytes]] = collections.deque(maxlen=120)
         self.processes: dict[str, subprocess.Popen] = {}
         self.all_processes: list[subprocess.Popen] = []
         self.logs: dict[str, list[Path]] = collections.defaultdict(list)
-        self._subscribers = [
-            self.session.declare_subscriber(topic.key(vehicle_id), self._make_callback(topic))
-            for topic in topics.TOPICS if topic is not topics.CAMERA_IMAGE
-        ]
-        self._subscribers.append(self.session.declare_subscriber(topics.CAMERA_IMAGE.key(vehicle_id),
-                                                                 self._on_camera))
-
-    # Callbacks only queue the payload: decoding happens in drain(), on the test's thread.
-    def _make_callback(self, topic: topics.Topic) -> Callable[[zenoh.Sample], None]:
-        def callback(sample: zenoh.Sample) -> None:
-            self._queue.append((topic, sample.payload.to_bytes(), time.monotonic()))
-
-        return callback
+        self._inbox = TopicInbox(self.session, vehicle_id, self._on_camera)
 
     def _on_camera(self, sample: zenoh.Sample) -> None:
         self.camera_payloads.append((time.monotonic(), sample.payload.to_bytes()))  # kept raw, for replays
 
     def drain(self) -> None:
-        while self._queue:
-            topic, payload, arrived = self._queue.popleft()
-            try:
-                message = topic.message.decode(payload)
-            except MessageError:
+        for topic, message, arrived in self._inbox.drain():
+            if message is None:
                 continue  # the flood's own garbage, seen by the test's session too
             self.received[topic.name].append(Arrival(arrived, message))
 
@@ -193,17 +170,8 @@ class Flight:
         return self.wait_until(lambda s: s.phase in (Phase.LANDED, Phase.CRASHED), timeout_s, "landing")
 
     def close(self) -> None:
-        for proc in self.all_processes:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-        for proc in self.all_processes:
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        for subscriber in self._subscribers:
-            subscriber.undeclare()
+        stop_processes(self.all_processes)
+        self._inbox.undeclare()
         self.session.close()
 
 

@@ -18,7 +18,9 @@ from pathlib import Path
 
 import pytest
 
-from .reliability_harness import REPO, free_port
+from support.zenoh_sessions import free_port
+
+from .reliability_harness import REPO
 
 
 STARTUP_LOG = re.compile(r"^\d\d:\d\d:\d\d I \w+: settings: ")

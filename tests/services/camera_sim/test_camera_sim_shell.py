@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -19,23 +18,17 @@ import pytest
 
 from camera_sim_helpers import yellow_mask
 from common import topics
-from common.config import CommonSettings, ZenohSettings
 from common.messages import CameraImage, FlightRequest, Phase, Request, VehicleState, VelocityCommand
 from common.node import Node, Publisher
 from common.track import load_track
 from services.camera_sim import shell
 from services.camera_sim.settings import SimSettings
 from services.camera_sim.sim import Simulation, VelocitySetpoint
+from support.zenoh_sessions import loopback_nodes
 
 FRAME_TIMEOUT_S = 5.0
 SILENCE_S = 0.25  # long enough to see that nothing comes, well inside the lockstep timeout
 LOCKSTEP = SimSettings(clock="lockstep", width=160, height=120, lockstep_timeout_s=0.6, end_state_hz=10.0)
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 @dataclass
@@ -72,11 +65,7 @@ class Navigator:
 @pytest.fixture
 def navigator(request: pytest.FixtureRequest) -> Iterator[Navigator]:
     settings: SimSettings = getattr(request, "param", LOCKSTEP)
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    listen = CommonSettings(zenoh=ZenohSettings(listen=(endpoint,)))
-    connect = CommonSettings(zenoh=ZenohSettings(connect=(endpoint,)))
-    with (Node("camera_sim", listen) as sim_node, Node("navigator", connect) as nav_node,
-          Node("detector", connect)):
+    with loopback_nodes("camera_sim", "navigator", "detector") as (sim_node, nav_node, _detector):
         nav_node.subscribe(topics.CAMERA_IMAGE)
         nav_node.subscribe(topics.STATE)
         thread = threading.Thread(target=shell.run, args=(sim_node, settings), daemon=True)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
 import threading
@@ -15,22 +14,16 @@ import numpy as np
 import pytest
 
 from common import topics
-from common.config import CommonSettings, ZenohSettings
 from common.messages import CameraImage, Command, Direction, LineDetection
 from common.node import Node
 from detector_frames import image_line
 from services.detector import shell
 from services.detector.settings import DetectorSettings
+from support.zenoh_sessions import loopback_nodes
 
 REPO = Path(__file__).resolve().parents[3]
 FRAME_NS = 33_333_333
 ANSWER_TIMEOUT_S = 5.0
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 @dataclass
@@ -66,10 +59,7 @@ class Harness:
 
 @pytest.fixture
 def harness() -> Iterator[Harness]:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    detector_common = CommonSettings(zenoh=ZenohSettings(listen=(endpoint,)))
-    camera_common = CommonSettings(zenoh=ZenohSettings(connect=(endpoint,)))
-    with Node("detector", detector_common) as detector, Node("camera_sim", camera_common) as camera:
+    with loopback_nodes("detector", "camera_sim") as (detector, camera):
         camera.subscribe(topics.LINE)
         camera.subscribe(topics.DIRECTION)
         thread = threading.Thread(target=shell.run, args=(detector, DetectorSettings()), daemon=True)

@@ -9,7 +9,6 @@ import csv
 import json
 import math
 import os
-import socket
 import subprocess
 import sys
 import threading
@@ -29,6 +28,7 @@ from services.monitor.report import REPORT_FILE
 
 from foxglove_ws_client import Received, collect
 from report_checks import assert_metrics_table_matches, assert_png, parse_report
+from support.zenoh_sessions import free_port, loopback_endpoint
 
 pytestmark = pytest.mark.integration
 
@@ -40,12 +40,6 @@ WANTED = {f"mav/{VEHICLE}/camera/overlay": 3, f"mav/{VEHICLE}/camera/image": 3, 
           f"mav/{VEHICLE}/state": 10, f"mav/{VEHICLE}/world": 1}
 EXPECTED_CHANNELS = {f"mav/{VEHICLE}/{suffix}" for suffix in (
     "camera/image", "camera/info", "state", "state/pose", "tf", "line", "direction", "cmd_vel", "stats", "world")}
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def mavline(*args: str, timeout_s: float = 120.0, env: dict[str, str] | None = None,
@@ -83,7 +77,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flight]:
     env = {**os.environ, "MAVLINE_CAMERA_SIM_MAX_FLIGHT_S": str(FLIGHT_SIM_S)}
     with log_path.open("wb") as log:
         proc = subprocess.Popen([sys.executable, "-m", "services.cli", "up", "--clock", "lockstep", "--out", str(out),
-                                 "--listen", f"tcp/127.0.0.1:{free_port()}", "--view", str(view_port)],
+                                 "--listen", loopback_endpoint(), "--view", str(view_port)],
                                 cwd=REPO, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
         watched: dict = {}
         viewer = threading.Thread(target=_watch, args=(f"ws://127.0.0.1:{view_port}",
@@ -162,7 +156,7 @@ def test_recording_reads_back_with_the_expected_channels_and_counts(flight: Flig
 
 
 def test_replay_into_a_fresh_detector_reproduces_the_detections(flight: Flight, tmp_path: Path) -> None:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    endpoint = loopback_endpoint()
     detector_log = tmp_path / "detector.log"
     with detector_log.open("wb") as log:
         detector = subprocess.Popen([sys.executable, "-m", "services.detector", "--id", "replay0", "--connect",

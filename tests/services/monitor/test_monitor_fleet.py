@@ -7,23 +7,23 @@ import threading
 from pathlib import Path
 
 from common import topics
-from common.config import CommonSettings, ZenohSettings
 from common.node import Node
 from common.track import load_track
 from services.monitor import shell
 from services.monitor.settings import MonitorSettings
 from services.monitor.stats import FLEET_FORMAT
-from test_monitor_shell import FakeVehicle, free_port, wait_for_subscribers
+from support.zenoh_sessions import connecting, listening, loopback_endpoint
+from test_monitor_shell import FakeVehicle, wait_for_subscribers
 
 
 def test_one_monitor_follows_two_vehicles_each_in_its_own_run_folder(tmp_path: Path) -> None:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    endpoint = loopback_endpoint()
     run_dir = tmp_path / "run"
     settings = MonitorSettings(world="env1", run_dir=str(run_dir), vehicles=("mav0", "mav1"))
     route_m = load_track("env1").route.length_m
-    with Node("monitor", CommonSettings(vehicle_id="mav0", zenoh=ZenohSettings(listen=(endpoint,)))) as monitor, \
-            Node("camera_sim", CommonSettings(vehicle_id="mav0", zenoh=ZenohSettings(connect=(endpoint,)))) as one, \
-            Node("camera_sim", CommonSettings(vehicle_id="mav1", zenoh=ZenohSettings(connect=(endpoint,)))) as two:
+    with Node("monitor", listening(endpoint, "mav0")) as monitor, \
+            Node("camera_sim", connecting(endpoint, "mav0")) as one, \
+            Node("camera_sim", connecting(endpoint, "mav1")) as two:
         two.subscribe(topics.STATS)
         result: dict = {}
         thread = threading.Thread(target=lambda: result.update(code=shell.run(monitor, settings)), daemon=True)

@@ -9,7 +9,6 @@ from __future__ import annotations
 import csv
 import json
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -22,7 +21,6 @@ import numpy as np
 import pytest
 
 from common import topics
-from common.config import CommonSettings, ZenohSettings
 from common.messages import (CameraImage, Command, Direction, FlightRequest, LineDetection, MonitorStats, Phase,
                              Request, VehicleState, VelocityCommand)
 from common.node import Node
@@ -30,6 +28,7 @@ from common.track import load_track
 from services.monitor import shell
 from services.monitor.record import LINE_COLUMNS, STATE_COLUMNS
 from services.monitor.settings import MonitorSettings
+from support.zenoh_sessions import connecting, loopback_endpoint, loopback_nodes
 
 FRAME_NS = 1_000_000_000 // 30
 STEP_M = 0.25  # route distance between two published states (well inside RouteFollower's look-ahead)
@@ -52,12 +51,6 @@ REQUIRED_METRICS: dict[str, tuple[type, ...]] = {
     "latency_frame_to_cmd_ms_median": OPTIONAL_NUMBER, "latency_frame_to_cmd_ms_p99": OPTIONAL_NUMBER,
     "land_requests": (list,), "services_seen": (list,), "progress_m": NUMBER, "route_length_m": NUMBER,
 }
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 @dataclass
@@ -135,11 +128,9 @@ class Harness:
 @pytest.fixture
 def monitor(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[Harness]:
     world, laps = request.param
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
     settings = MonitorSettings(world=world, laps=laps, run_dir=str(tmp_path / "run"), policy="proportional",
                                speed_mps=0.3)
-    with Node("monitor", CommonSettings(zenoh=ZenohSettings(listen=(endpoint,)))) as monitor_node, \
-            Node("camera_sim", CommonSettings(zenoh=ZenohSettings(connect=(endpoint,)))) as peer:
+    with loopback_nodes("monitor", "camera_sim") as (monitor_node, peer):
         peer.subscribe(topics.STATS)
         peer.subscribe(topics.REQUEST)
         result: dict = {}
@@ -218,12 +209,12 @@ def test_closed_route_asks_to_land_after_the_laps(monitor: Harness) -> None:
 
 def test_sigterm_mid_flight_still_writes_the_run_folder(tmp_path: Path) -> None:
     """The real entry point, stopped by SIGTERM as the launcher stops it: metrics.json says not completed."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    endpoint = loopback_endpoint()
     run_dir = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "services.monitor", "--listen", endpoint, "--run-dir",
                              str(run_dir), "--world", "env1"], cwd=REPO, stderr=subprocess.PIPE)
     try:
-        with Node("camera_sim", CommonSettings(zenoh=ZenohSettings(connect=(endpoint,)))) as peer:
+        with Node("camera_sim", connecting(endpoint)) as peer:
             vehicle = FakeVehicle(peer)
             wait_for_subscribers(vehicle, timeout_s=20.0)
             vehicle.fly("env1", 3.0)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -11,21 +10,15 @@ from dataclasses import dataclass
 import pytest
 
 from common import topics
-from common.config import CommonSettings, ZenohSettings
 from common.messages import Command, Direction, FlightRequest, LineDetection, Request, VelocityCommand
 from common.node import Node
 from services.navigator import shell
 from services.navigator.settings import NavigatorSettings
+from support.zenoh_sessions import loopback_nodes
 
 FRAME_NS = 33_333_333
 SETTINGS = NavigatorSettings(search_timeout_s=1.0)
 MIN_REPEAT_RATE_HZ = 10.0
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 @dataclass
@@ -52,10 +45,7 @@ class Harness:
 @pytest.fixture
 def harness(request: pytest.FixtureRequest) -> Iterator[Harness]:
     settings = getattr(request, "param", SETTINGS)
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    nav_common = CommonSettings(zenoh=ZenohSettings(listen=(endpoint,)))
-    peer_common = CommonSettings(zenoh=ZenohSettings(connect=(endpoint,)))
-    with Node("navigator", nav_common) as navigator, Node("camera_sim", peer_common) as peer:
+    with loopback_nodes("navigator", "camera_sim") as (navigator, peer):
         peer.subscribe(topics.CMD_VEL)
         peer.subscribe(topics.REQUEST)
         thread = threading.Thread(target=shell.run, args=(navigator, settings), daemon=True)

@@ -1,0 +1,15 @@
+"""Puts tests/ on sys.path, so every test folder imports the shared helpers as ``support.<module>``.
+
+pytest's default import mode would add tests/ only for the folders that are packages (integration, reliability);
+this file does it for all of them, without a pythonpath setting in pyproject.toml (which dev.sh would take as a
+reason to reinstall the project).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+TESTS = str(Path(__file__).resolve().parent)
+if TESTS not in sys.path:
+    sys.path.insert(0, TESTS)
