@@ -78,16 +78,6 @@ def router_settings(args: argparse.Namespace, env: Mapping[str, str] = os.enviro
     return common
 
 
-def describe_open_error(exc: Exception, listen: Sequence[str]) -> str:
-    """One line for a failed ``zenoh.open``: the port in use, or the first line of Zenoh's message."""
-    text = str(exc)
-    if "Address already in use" in text or "os error 98" in text:
-        return f"cannot listen on {', '.join(listen)}: address already in use (is another router running?)"
-    first_line = text.splitlines()[0] if text else type(exc).__name__
-    # Zenoh appends " at /path/to/source.rs:LINE." to its messages: of no use to the reader.
-    return f"cannot start the router: {first_line.split(' at /')[0]}"
-
-
 def watch_neighbours(session: zenoh.Session, stop: threading.Event) -> None:
     """Log whenever the set of connected peers or routers changes (clients are not listed by Zenoh)."""
     known: tuple[frozenset[str], frozenset[str]] = (frozenset(), frozenset())
@@ -130,7 +120,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         session = zenoh.open(zenoh_config)
     except zenoh.ZError as exc:
-        print(f"mavline router: error: {describe_open_error(exc, common.zenoh.listen)}", file=sys.stderr)
+        reason = config.describe_open_error(exc, common.zenoh)
+        if reason.endswith("address already in use"):
+            reason += " (is another router running?)"
+        print(f"mavline router: error: {reason}", file=sys.stderr)
         return EXIT_CONFIG
     watcher_stop = threading.Event()
     try:
