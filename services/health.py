@@ -36,7 +36,7 @@ WATCHDOG_GRACE_S = 1.0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = config.CommandLineParser(
         prog="mavline health",
         description="Exit 0 if SERVICE's liveliness token mav/<id>/alive/<service> is present, 1 if not.",
     )

@@ -40,7 +40,7 @@ STOP_POLL_S = 0.1
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = config.CommandLineParser(
         prog="mavline router",
         description="A Zenoh router (a Python session in router mode) for services run by hand.",
     )

@@ -55,6 +55,17 @@ def test_up_unknown_option_is_exit_2() -> None:
     assert "unrecognized arguments" in result.stderr
 
 
+@pytest.mark.parametrize("args", [["router"], ["health", "detector"], ["replay", "flight.mcap"], ["view"], ["detect"]],
+                         ids=lambda args: args[0])
+def test_unknown_option_is_one_line_and_exit_2(args: list[str]) -> None:
+    """The commands with their own parser say it as the services and `mavline up` do: no usage dump."""
+    result = run_mavline(*args, "--bogus")
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr
+    assert result.stderr.splitlines() == [
+        f"mavline {args[0]}: error: unrecognized arguments: --bogus (--help lists the options)"], result.stderr
+
+
 def test_plan_wires_every_service_to_the_listener() -> None:
     args = launcher.build_parser().parse_args(["--world", "env2", "--clock", "lockstep", "--speed", "0.1"])
     plan = {spec.service: spec for spec in launcher.plan_services(args, run_dir=Path("r"))}

@@ -44,7 +44,7 @@ class ImageError(Exception):
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=PROG, description="Run the line detector on image files.")
+    parser = config.CommandLineParser(prog=PROG, description="Run the line detector on image files.")
     parser.add_argument("inputs", nargs="*", metavar="IMAGE_OR_DIR", help="image files or directories of images")
     parser.add_argument("--mcap", metavar="FILE", help="instead of images: the camera frames of a flight recording")
     parser.add_argument("--json", action="store_true", help="print one JSON object per image")

@@ -50,8 +50,8 @@ class Answers:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=PROG, description="Publish a recorded flight (MCAP) back onto Zenoh and "
-                                                            "compare a fresh detector's answers with the recorded.")
+    parser = config.CommandLineParser(prog=PROG, description="Publish a recorded flight (MCAP) back onto Zenoh and "
+                                                             "compare a fresh detector's answers with the recorded.")
     parser.add_argument("mcap", metavar="FILE.mcap", help="a recording written by the monitor (flight.mcap)")
     parser.add_argument("--pace", choices=tuple(Pace), default=Pace.RECORDED.value,
                         help="recorded: the recorded pace; fast: each frame waits for its detection (default recorded)")

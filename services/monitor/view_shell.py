@@ -54,7 +54,7 @@ EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=PROG, description="Serve a live flight to Foxglove (WebSocket).")
+    parser = config.CommandLineParser(prog=PROG, description="Serve a live flight to Foxglove (WebSocket).")
     parser.add_argument("--world", default="env1", help="world flown (env1, env2 or a track file; default env1)")
     parser.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port (default {DEFAULT_PORT}; 0 = any free)")
