@@ -9,6 +9,10 @@ Each message is a frozen dataclass with ``encode() -> bytes`` and ``decode(bytes
 message is a msgpack map holding the fields below plus ``"v": SCHEMA_VERSION``. ``decode`` checks the version, every
 field's type, that numbers are finite, that enumerations hold a known value and that an image's data length equals
 ``width * height * 3``; anything else raises :class:`MessageError`, the one error type a decoder raises.
+
+The enumerations the messages carry (:class:`Phase`, :class:`Command`, :class:`Request`) are part of this schema and
+re-exported here; they are defined in ``common/enums.py``, which imports no msgpack, so that a pure core that must
+not depend on the wire format (the detector's ``direction.py``) can import them from there.
 """
 
 from __future__ import annotations
@@ -22,6 +26,8 @@ from typing import Any, ClassVar, Self
 import msgpack
 import numpy as np
 
+from common.enums import Command, Phase, Request  # re-exported: see the module docstring
+
 SCHEMA_VERSION = 1
 ENCODING = "application/msgpack"  # Zenoh encoding string put on every sample
 
@@ -31,33 +37,6 @@ MAX_IMAGE_SIDE_PX = 4096
 
 class MessageError(ValueError):
     """A payload that is not a valid message of the expected type."""
-
-
-class Phase(enum.StrEnum):
-    """Flight phase reported by the simulator."""
-
-    TAKEOFF = "takeoff"  # climbing to the target altitude
-    FOLLOW = "follow"  # at altitude, tracking cmd_vel
-    HOVER = "hover"  # holding position (failsafe, or waiting to land)
-    LANDING = "landing"  # descending
-    LANDED = "landed"  # on the floor, rotors idle: the flight is over
-    CRASHED = "crashed"  # hit an obstacle or the floor hard: the flight is over
-
-
-class Command(enum.StrEnum):
-    """What the detector tells the navigator to do (the paper's four directions plus the end of the line)."""
-
-    FORWARD = "forward"  # line centred: fly forward
-    LEFT = "left"  # line left of centre: yaw left
-    RIGHT = "right"  # line right of centre: yaw right
-    SEARCH = "search"  # line lost: hover and look for it
-    END = "end"  # line runs out ahead: end of the route
-
-
-class Request(enum.StrEnum):
-    """Requests to the simulator's flight manager."""
-
-    LAND = "land"
 
 
 # ---------------------------------------------------------------------------------------------------------------

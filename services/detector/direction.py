@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from common.messages import Command
+from common.enums import Command
 from services.detector.detection import Detection
 from services.detector.tracking import TrackEstimate
 
