@@ -1,1 +1,1 @@
-"""Helpers shared by the test folders (importable as ``support.<module>``: tests/conftest.py puts tests/ on sys.path)."""
+"""Helpers shared by the test folders, imported as ``support.<module>`` (tests/conftest.py puts tests/ on sys.path)."""
