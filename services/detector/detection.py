@@ -18,7 +18,9 @@ can time them one by one; ``detect_stages`` runs them all and keeps every interm
 
 from __future__ import annotations
 
+import functools
 import math
+import re
 from dataclasses import dataclass
 
 import cv2
@@ -100,9 +102,25 @@ class DetectionParams:
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: {getattr(self, name)} must be >= 0")
 
-    @property
+    # Built once per parameter set (functools.cached_property writes the instance's __dict__, which a frozen
+    # dataclass allows), so a frame does not rebuild small arrays; read-only, since every frame shares them.
+    @functools.cached_property
     def kernel(self) -> np.ndarray:
-        return np.ones((self.morph_kernel_px, self.morph_kernel_px), np.uint8)
+        """The square structuring element of erosion and dilation, (k, k) uint8 ones."""
+        return _read_only(np.ones((self.morph_kernel_px, self.morph_kernel_px), np.uint8))
+
+    @functools.cached_property
+    def hsv_bands(self) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+        """The (lower, upper) bounds of each HSV band as (3,) uint8 arrays for cv2.inRange: one band or two."""
+        bands = [(self.hsv_lower, self.hsv_upper)]
+        if self.hsv_lower2 is not None and self.hsv_upper2 is not None:
+            bands.append((self.hsv_lower2, self.hsv_upper2))
+        return tuple((_read_only(np.array(low, np.uint8)), _read_only(np.array(high, np.uint8))) for low, high in bands)
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
 
 
 @dataclass(frozen=True, eq=False)
@@ -164,16 +182,20 @@ class DetectionStages:
 def threshold(image_bgr: np.ndarray, params: DetectionParams) -> np.ndarray:
     """(H, W, 3) uint8 BGR -> (H, W) uint8 mask of the pixels inside the HSV band(s)."""
     hsv = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2HSV)
-    mask = cv2.inRange(hsv, np.array(params.hsv_lower, np.uint8), np.array(params.hsv_upper, np.uint8))
-    if params.hsv_lower2 is not None and params.hsv_upper2 is not None:
-        second = cv2.inRange(hsv, np.array(params.hsv_lower2, np.uint8), np.array(params.hsv_upper2, np.uint8))
-        mask = cv2.bitwise_or(mask, second)
+    bands = params.hsv_bands
+    mask = cv2.inRange(hsv, *bands[0])
+    if len(bands) > 1:
+        mask = cv2.bitwise_or(mask, cv2.inRange(hsv, *bands[1]))
     return mask
 
 
 def clean(mask: np.ndarray, params: DetectionParams) -> np.ndarray:
     """Erosion then dilation: removes specks smaller than the kernel (noise, JPEG artefacts) and keeps the line."""
     kernel = params.kernel
+    if params.erode_iterations and params.erode_iterations == params.dilate_iterations:
+        # An opening is exactly erode-then-dilate (OpenCV's morphologyEx calls the two with the same defaults), in
+        # one call and without handing the intermediate image back to Python.
+        return cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel, iterations=params.erode_iterations)
     if params.erode_iterations:
         mask = cv2.erode(mask, kernel, iterations=params.erode_iterations)
     if params.dilate_iterations:
@@ -202,39 +224,62 @@ def hough(edge_map: np.ndarray, params: DetectionParams) -> np.ndarray:
     return segments
 
 
+_ROW_ORDER = np.array([0, 3, 2, 1])  # segment columns x1, y1, x2, y2 taken as x1, y2, x2, y1
+
+
 def centroid_and_angle(segments: np.ndarray) -> tuple[tuple[float, float], float] | None:
     """Length-weighted centroid (cx, cy) and direction (degrees from vertical, + = top leans right) of segments.
 
     Segments have no direction (a->b is b->a), so the mean direction is taken on doubled angles, which makes
     both orderings and lines near the horizontal (+-90 degrees) average correctly. None when all lengths are 0.
     """
-    dx = segments[:, 2] - segments[:, 0]
-    dy = segments[:, 3] - segments[:, 1]
-    lengths = np.hypot(dx, dy)
-    total = float(lengths.sum())
+    # One contiguous (4, N) copy with rows x1, y2, x2, y1, so that both coordinates go through each operation at
+    # once (half the numpy calls of working column by column) while every row stays contiguous: float32 sums and
+    # BLAS dot products are then computed exactly as on separate columns. The row order makes the differences
+    # dx = x2 - x1 and y1 - y2 = -dy, which is what atan2 needs (and hypot ignores signs).
+    rows = segments.T[_ROW_ORDER]
+    delta = rows[2:] - rows[:2]
+    dx, minus_dy = delta
+    lengths = np.hypot(dx, minus_dy)
+    total = float(np.add.reduce(lengths))
     if total <= 0.0:
         return None
-    mid_x = (segments[:, 0] + segments[:, 2]) * 0.5
-    mid_y = (segments[:, 1] + segments[:, 3]) * 0.5
-    centroid = (float(mid_x @ lengths) / total, float(mid_y @ lengths) / total)
+    mid = rows[:2] + rows[2:]
+    mid *= 0.5
+    centroid = (float(mid[0] @ lengths) / total, float(mid[1] @ lengths) / total)
     # Angle from the vertical of the upward-pointing direction: atan2(dx, -dy) because image y points down.
-    doubled = 2.0 * np.arctan2(dx, -dy)
+    doubled = np.arctan2(dx, minus_dy)
+    doubled *= 2.0
     angle = 0.5 * math.degrees(math.atan2(float(np.sin(doubled) @ lengths), float(np.cos(doubled) @ lengths)))
     if angle <= -90.0:  # keep the documented range (-90, 90]
         angle += 180.0
     return centroid, angle
 
 
-def _count_strands(bottom_profile: np.ndarray, gap_px: int) -> int:
-    """Runs of True in a 1-D boolean profile, runs closer than ``gap_px`` counted as one."""
-    columns = np.flatnonzero(bottom_profile)
-    if columns.size == 0:
+@functools.lru_cache(maxsize=8)
+def _strand_gap(gap_px: int) -> re.Pattern[bytes]:
+    """A run of zero bytes long enough to separate two strands ``gap_px`` apart."""
+    return re.compile(b"\\x00{%d,}" % (gap_px + 1))
+
+
+def _count_strands(bottom_profile: bytes, gap_px: int) -> int:
+    """Runs of non-zero bytes in a 1-D profile (one byte per column), runs closer than ``gap_px`` counted as one.
+
+    Two runs are separate when more than ``gap_px`` zero columns lie between them. On a profile of a few hundred
+    bytes this is one regular expression instead of four numpy calls.
+    """
+    inner = bottom_profile.strip(b"\x00")
+    if not inner:
         return 0
-    return 1 + int(np.count_nonzero(np.diff(columns) > gap_px + 1))
+    return 1 + len(_strand_gap(gap_px).findall(inner))
 
 
 def summarise(mask: np.ndarray, segments: np.ndarray, params: DetectionParams) -> Detection:
-    """The Detection for a cleaned mask and its Hough segments."""
+    """The Detection for a cleaned mask and its Hough segments.
+
+    Three C calls over the mask (cv2.countNonZero, cv2.boundingRect, and when the mask reaches the bottom border
+    cv2.reduce over the bottom rows) and no numpy temporaries of the mask's size.
+    """
     height, width = mask.shape[:2]
     estimate = centroid_and_angle(segments) if len(segments) else None
     pixels = cv2.countNonZero(mask)
@@ -246,8 +291,11 @@ def summarise(mask: np.ndarray, segments: np.ndarray, params: DetectionParams) -
         touches_left = x <= margin
         touches_right = x + w - 1 >= width - 1 - margin
         touches_bottom = y + h - 1 >= height - 1 - margin
-        bottom_profile = mask[height - 1 - margin:, :].max(axis=0) > 0
-        strands = _count_strands(bottom_profile, params.strand_gap_px) if touches_bottom else 0
+        if touches_bottom:
+            bottom_profile = cv2.reduce(mask[height - 1 - margin:], 0, cv2.REDUCE_MAX)  # (1, W): column maxima
+            strands = _count_strands(bottom_profile.tobytes(), params.strand_gap_px)
+        else:
+            strands = 0
     else:
         bbox = None
         touches_top = touches_left = touches_right = touches_bottom = False
@@ -269,10 +317,17 @@ def summarise(mask: np.ndarray, segments: np.ndarray, params: DetectionParams) -
     )
 
 
+def _check_image(image_bgr: np.ndarray) -> None:
+    if image_bgr.ndim != 3 or image_bgr.shape[2] != 3 or image_bgr.dtype != _UINT8:
+        raise ValueError(f"expected an (H, W, 3) uint8 BGR image, got {image_bgr.shape} {image_bgr.dtype}")
+
+
+_UINT8 = np.dtype(np.uint8)
+
+
 def detect_stages(image_bgr: np.ndarray, params: DetectionParams) -> DetectionStages:
     """Run the whole pipeline on an (H, W, 3) uint8 BGR frame and keep every intermediate image."""
-    if image_bgr.ndim != 3 or image_bgr.shape[2] != 3 or image_bgr.dtype != np.uint8:
-        raise ValueError(f"expected an (H, W, 3) uint8 BGR image, got {image_bgr.shape} {image_bgr.dtype}")
+    _check_image(image_bgr)
     colour_mask = threshold(image_bgr, params)
     mask = clean(colour_mask, params)
     edge_map = edges(mask, params)
@@ -281,5 +336,7 @@ def detect_stages(image_bgr: np.ndarray, params: DetectionParams) -> DetectionSt
 
 
 def detect(image_bgr: np.ndarray, params: DetectionParams) -> Detection:
-    """Run the whole pipeline on an (H, W, 3) uint8 BGR frame."""
-    return detect_stages(image_bgr, params).detection
+    """Run the whole pipeline on an (H, W, 3) uint8 BGR frame: ``detect_stages`` without keeping the images."""
+    _check_image(image_bgr)
+    mask = clean(threshold(image_bgr, params), params)
+    return summarise(mask, hough(edges(mask, params), params), params)
