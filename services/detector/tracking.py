@@ -12,7 +12,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.common import Q_discrete_white_noise
+from filterpy.common import Q_discrete_white_noise, inv_diagonal
 from filterpy.kalman import KalmanFilter
 
 NS_PER_S = 1_000_000_000
@@ -110,7 +110,9 @@ class CentroidTracker:
                 self.reset()
                 return LOST
             return self._estimate(measured=False)
-        self._filter.update(np.array([[measurement[0]], [measurement[1]]]))
+        # z is built as the (2, 1) column filterpy wants; passing H (the filter's own) makes update() take z as it is
+        # instead of reshaping it through np.atleast_2d and two shape checks, a few microseconds of a small step.
+        self._filter.update(np.array([[measurement[0]], [measurement[1]]]), H=self._filter.H)
         self._missed_frames = 0
         return self._estimate(measured=True)
 
@@ -122,6 +124,10 @@ class CentroidTracker:
         kalman.R = np.eye(2) * self.params.kalman_measurement_var
         speed_var = INITIAL_SPEED_STD_PX_S**2
         kalman.P = np.diag([self.params.kalman_measurement_var] * 2 + [speed_var] * 2)
+        # The two axes never mix: P starts diagonal, and F, Q, H and R each act on x and y apart, so every cx-cy
+        # term of P, and hence the off-diagonal of S = H P H' + R, stays exactly 0. filterpy's inv_diagonal then
+        # gives exactly what np.linalg.inv gives (1 / S[i, i]), in about a quarter of the time.
+        kalman.inv = inv_diagonal
         self._missed_frames = 0
         return kalman
 
@@ -132,11 +138,11 @@ class CentroidTracker:
 
     def _estimate(self, measured: bool) -> TrackEstimate:
         assert self._filter is not None
-        state = self._filter.x[:, 0]
+        cx, cy, vx, vy = self._filter.x[:, 0].tolist()  # Python floats, in one call
         return TrackEstimate(
             found=True,
-            centroid=(float(state[0]), float(state[1])),
-            velocity=(float(state[2]), float(state[3])),
+            centroid=(cx, cy),
+            velocity=(vx, vy),
             measured=measured,
             missed_frames=self._missed_frames,
         )
