@@ -100,11 +100,19 @@ class OnboardCamera:
 
     def render(self, position_m: np.ndarray, rotation: np.ndarray) -> np.ndarray:
         """The camera image, (height_px, width_px, 3) uint8 BGR, for the body pose given (world ENU)."""
+        return rgba_to_bgr(self.render_rgba(position_m, rotation))
+
+    def render_rgba(self, position_m: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+        """TinyRenderer's own output, (height_px, width_px, 4) uint8 RGBA, for the body pose given (world ENU)."""
         spec = self.spec
         _, _, rgba, _, _ = self._p.getCameraImage(
             spec.width_px, spec.height_px, self.view_matrix(position_m, rotation), self.projection,
             lightDirection=list(LIGHT_DIRECTION), shadow=0,
             renderer=pybullet.ER_TINY_RENDERER, flags=pybullet.ER_NO_SEGMENTATION_MASK,
         )
-        rgba = np.asarray(rgba, dtype=np.uint8).reshape(spec.height_px, spec.width_px, 4)
-        return cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR)
+        return np.asarray(rgba, dtype=np.uint8).reshape(spec.height_px, spec.width_px, 4)
+
+
+def rgba_to_bgr(rgba: np.ndarray) -> np.ndarray:
+    """(H, W, 4) RGBA -> a new (H, W, 3) uint8 BGR array."""
+    return cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR)

@@ -48,6 +48,8 @@ class SimSettings:
     end_state_hz: float = field(default=2.0, metadata={"help": "state rate once the flight is over (landed/crashed)"})
     image_noise_std: float = field(default=0.0, metadata={"help": "Gaussian pixel noise, std dev in 0-255 units"})
     seed: int = field(default=0, metadata={"help": "seed of every random draw of the simulator"})
+    render_process: bool = field(default=False, metadata={
+        "help": "render the camera in a process of its own (lockstep: frame N+1 renders while N is answered)"})
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad setting; a world that does not load is one (TrackError)."""

@@ -30,7 +30,7 @@ Config keys (services/camera_sim/settings.py, defaults in default.yaml; env MAVL
 world, clock, physics_hz, camera_hz, width, height, hfov_deg, pitch_deg, camera_drop_m, altitude_m, min_altitude_m,
 max_altitude_m, takeoff_speed_mps, landing_speed_mps, follow_tolerance_m, max_tilt_deg, max_speed_mps,
 max_climb_mps, max_yaw_rate_rps, drag_n_per_mps, crash_speed_mps, lockstep_timeout_s, failsafe_s, max_flight_s,
-wait_for_services_s, end_state_hz, image_noise_std, seed; plus the connection flags of common/config.py.
+wait_for_services_s, end_state_hz, image_noise_std, seed, render_process; plus the connection flags of common/config.py.
 See docs/camera_sim.md.
 """
 
@@ -46,6 +46,7 @@ from common.config import ConfigError
 from common.messages import CameraImage, FlightRequest, Phase, Request, VehicleState, VelocityCommand
 from common.node import Node, Received, service_main
 from common.track import TrackError, load_track
+from services.camera_sim.render_process import RenderProcess, RenderProcessError
 from services.camera_sim.settings import Clock, SimSettings
 from services.camera_sim.sim import FlightPhase, Frame, SimState, Simulation, VelocitySetpoint
 
@@ -71,10 +72,12 @@ def to_message(state: SimState, seq: int | None = None) -> VehicleState:
 class SimShell:
     """The loop around one :class:`Simulation`: inbox handling, pacing, failsafe, publishing."""
 
-    def __init__(self, node: Node, settings: SimSettings, sim: Simulation) -> None:
+    def __init__(self, node: Node, settings: SimSettings, sim: Simulation,
+                 renderer: RenderProcess | None = None) -> None:
         self.node = node
         self.settings = settings
         self.sim = sim
+        self.renderer = renderer  # None: the simulation renders in its own client, in this process
         self.cmd_name = node.subscribe(topics.CMD_VEL)
         self.request_name = node.subscribe(topics.REQUEST)
         self.alive_name = node.subscribe_liveliness("alive", topics.alive_pattern(node.vehicle_id))
@@ -174,6 +177,13 @@ class SimShell:
             log.warning("taking off without %s after %.1f s", ", ".join(missing) or "a camera subscriber",
                         self.settings.wait_for_services_s)
 
+    def next_frame(self) -> Frame:
+        """Tick to the next frame and render it (in the render process when there is one), waiting for the image."""
+        if self.renderer is None:
+            return self.sim.advance_to_next_frame()
+        capture = self.sim.capture_frame()
+        return self.sim.frame_from(capture, self.renderer.render(capture))
+
     def publish(self, frame: Frame) -> None:
         s = self.settings
         self.image_pub.put(CameraImage.from_array(frame.seq, frame.stamp_ns, frame.image_bgr, s.hfov_deg,
@@ -240,7 +250,7 @@ class SimShell:
         behind_logged_s = -1e9
         first = True
         while self.node.running and not sim.flight_over:
-            frame = sim.advance_to_next_frame()
+            frame = self.next_frame()
             self.log_events()
             if first:  # the schedule starts when the first frame is ready, not before its render
                 self._wall_start_s = time.monotonic() - (frame.stamp_ns / 1e9 - self._sim_start_s)
@@ -265,9 +275,12 @@ class SimShell:
 
         The answer to frame N therefore acts from frame N+1's capture on: the same one-frame command latency as the
         realtime clock (where frame N+1 is computed as soon as N is out), and the render overlaps the rest of the
-        loop instead of waiting for it.
+        loop instead of waiting for it. With a render process, see :meth:`run_lockstep_pipelined`.
         """
-        sim, s = self.sim, self.settings
+        if self.renderer is not None:
+            self.run_lockstep_pipelined(self.renderer)
+            return
+        sim = self.sim
         frame = sim.advance_to_next_frame()
         while self.node.running:
             self.log_events()
@@ -276,28 +289,65 @@ class SimShell:
             if sim.flight_over:
                 break  # nothing left to command: no need to wait for an answer
             next_frame = sim.advance_to_next_frame()  # with the last command: N's answer is not needed yet
-            deadline = time.monotonic() + s.lockstep_timeout_s
-            while self.node.running and self.answered is None:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0.0:
-                    break
-                received = self.node.inbox.get(timeout_s=remaining)
-                if received is not None:
-                    self.handle(received)
-            if self.answered is not None:
-                sim.set_command(to_setpoint(self.answered))
-                self.last_command = self.answered
-                if self.partners_back:
-                    self._set_failsafe(False, f"frame {frame.seq} answered")
-            elif self.node.running:
-                self._count_late(frame.seq)
-                if sim.phase == FlightPhase.FOLLOW:
-                    # Sim time stands still while it waits, so a timed-out frame already means a second or more
-                    # of wall time without an answer: hover from the next frame on rather than fly blind.
-                    self._set_failsafe(True, f"no cmd_vel for frame {frame.seq} within {s.lockstep_timeout_s:g} s")
+            self.await_answer(frame.seq)
             self._summary()
             frame = next_frame
         self.awaited_seq = None
+
+    def run_lockstep_pipelined(self, renderer: RenderProcess) -> None:
+        """The lockstep loop with the render in its own process: frame N+1 renders while N is published and
+        answered; N+2's physics runs (with N's answer) during that render and N+2 is queued behind it at once, so
+        the render process goes from one frame to the next without waiting for this one.
+
+        The simulation sees the same calls in the same order as in :meth:`run_lockstep` (physics to N+1, whatever
+        the wait for N's answer brings, N's answer set, physics to N+2, ...), so a flight is the same bit for bit;
+        only this process's work (physics, encoding, publishing, the inbox) now overlaps the render.
+        """
+        sim = self.sim
+        pending = sim.capture_frame()
+        frame = sim.frame_from(pending, renderer.render(pending))
+        pending = None if sim.flight_over else sim.capture_frame()  # frame 1's physics, with the first command
+        if pending is not None:
+            renderer.start(pending)
+        while self.node.running:
+            self.log_events()
+            self.awaited_seq, self.answered = frame.seq, None
+            self.publish(frame)
+            if pending is None:
+                break  # frame N ended the flight: nothing left to command
+            self.await_answer(frame.seq)
+            following = None
+            if not sim.flight_over and self.node.running:
+                following = sim.capture_frame()  # N+2's physics, with N's answer
+                renderer.start(following)
+            frame = sim.frame_from(pending, renderer.finish(pending))
+            pending = following
+            self._summary()
+        self.awaited_seq = None
+
+    def await_answer(self, seq: int) -> None:
+        """Lockstep: handle the inbox until the cmd_vel answering frame ``seq`` comes (then set it as the command)
+        or ``lockstep_timeout_s`` passes (then count a late frame and, while following, hover)."""
+        sim, s = self.sim, self.settings
+        deadline = time.monotonic() + s.lockstep_timeout_s
+        while self.node.running and self.answered is None:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                break
+            received = self.node.inbox.get(timeout_s=remaining)
+            if received is not None:
+                self.handle(received)
+        if self.answered is not None:
+            sim.set_command(to_setpoint(self.answered))
+            self.last_command = self.answered
+            if self.partners_back:
+                self._set_failsafe(False, f"frame {seq} answered")
+        elif self.node.running:
+            self._count_late(seq)
+            if sim.phase == FlightPhase.FOLLOW:
+                # Sim time stands still while it waits, so a timed-out frame already means a second or more
+                # of wall time without an answer: hover from the next frame on rather than fly blind.
+                self._set_failsafe(True, f"no cmd_vel for frame {seq} within {s.lockstep_timeout_s:g} s")
 
     def run_after_flight(self) -> None:
         """The flight is over: repeat the final state every 1 / end_state_hz s until stopped."""
@@ -316,15 +366,23 @@ def run(node: Node, settings: SimSettings) -> int:
         track = load_track(settings.world)
     except TrackError as exc:
         raise ConfigError(str(exc)) from None
-    sim = Simulation(track, settings)
+    renderer = RenderProcess(track, settings) if settings.render_process else None  # starts while the sim builds
+    sim = None
     try:
+        sim = Simulation(track, settings)
         log.info("world %s (%s): %d line(s), %d obstacle(s); clock %s; camera %dx%d at %g Hz, hfov %g deg, "
-                 "pitch %g deg", track.name, track.source_file, len(track.lines), len(track.obstacles),
+                 "pitch %g deg, rendered %s", track.name, track.source_file, len(track.lines), len(track.obstacles),
                  settings.clock, settings.width, settings.height, settings.camera_hz, settings.hfov_deg,
-                 settings.pitch_deg)
-        SimShell(node, settings, sim).run()
+                 settings.pitch_deg, f"in process {renderer.pid}" if renderer is not None else "here")
+        SimShell(node, settings, sim, renderer).run()
+    except RenderProcessError as exc:
+        log.error("%s: stopping", exc)
+        return 1
     finally:
-        sim.close()
+        if renderer is not None:
+            renderer.close()
+        if sim is not None:
+            sim.close()
     return 0
 
 

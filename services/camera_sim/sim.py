@@ -10,7 +10,9 @@ No network, no configuration loading: a :class:`Simulation` is built from a :cla
     update phase    contacts -> CRASHED or LANDED; take-off done -> FOLLOW; flight time up -> LANDING
 
 and :meth:`Simulation.advance_to_next_frame` runs ticks until the next camera frame is due, then renders it
-(render if due). Frame k is taken at the first tick whose time is >= k / camera_hz.
+(render if due). Frame k is taken at the first tick whose time is >= k / camera_hz. The two halves are also there
+on their own: :meth:`Simulation.capture_frame` (the ticks, the state and the camera pose) and
+:meth:`Simulation.frame_from` (a capture and its image, rendered elsewhere: services/camera_sim/render_process.py).
 
 Phases: TAKEOFF (climb over the start point to the altitude; FOLLOW once within ``follow_tolerance_m``), FOLLOW
 (track the velocity command), HOVER (brake, then hold the position where it stopped; the shell's failsafe, or when
@@ -93,6 +95,20 @@ class Frame:
     stamp_ns: int
     image_bgr: np.ndarray
     state: SimState
+
+
+@dataclass(frozen=True)
+class FrameCapture:
+    """A frame whose physics is done and whose image is still to be rendered: its seq, stamp and state, and the
+    body pose the camera sees from (position_m (3,) world ENU m, orientation_xyzw pybullet's quaternion, rotation
+    (3, 3) body-to-world; float64, exactly as the simulation has them, so that any renderer gets the same view)."""
+
+    seq: int
+    stamp_ns: int
+    state: SimState
+    position_m: np.ndarray
+    orientation_xyzw: tuple[float, float, float, float]
+    rotation: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -276,14 +292,29 @@ class Simulation:
 
     def advance_to_next_frame(self, command: VelocitySetpoint | None = None) -> Frame:
         """Set the command (None keeps the current one), tick until the next frame is due, render it."""
+        capture = self.capture_frame(command)
+        return self.frame_from(capture, self.camera.render(capture.position_m, capture.rotation))
+
+    def capture_frame(self, command: VelocitySetpoint | None = None) -> FrameCapture:
+        """Set the command (None keeps the current one), tick until the next frame is due and take its state and
+        camera pose; the image is rendered by the caller (``camera.render`` of the pose, or a render process) and
+        joined to it with :meth:`frame_from`."""
         if command is not None:
             self.set_command(command)
         due = self.frame_step(self._frame_seq)
         while self._step_index < due:
             self.step()
-        frame = Frame(self._frame_seq, self.stamp_ns, self.render(), self.state(self._frame_seq))
+        body = self.vehicle.state()
+        _, orientation = self._p.getBasePositionAndOrientation(self.vehicle.body_id)
+        capture = FrameCapture(self._frame_seq, self.stamp_ns, self.state(self._frame_seq), body.position_m,
+                               tuple(orientation), body.rotation)  # type: ignore[arg-type]
         self._frame_seq += 1
-        return frame
+        return capture
+
+    def frame_from(self, capture: FrameCapture, image_bgr: np.ndarray) -> Frame:
+        """The frame of a capture, given the camera image rendered at its pose (image noise added here, in frame
+        order, so the random draws do not depend on where the image was rendered)."""
+        return Frame(capture.seq, capture.stamp_ns, self._add_noise(image_bgr), capture.state)
 
     def frame_step(self, seq: int) -> int:
         """The physics tick at which frame ``seq`` is taken: the first whose time is >= seq / camera_hz."""
@@ -292,7 +323,9 @@ class Simulation:
     def render(self) -> np.ndarray:
         """What the onboard camera sees now: (H, W, 3) uint8 BGR."""
         body = self.vehicle.state()
-        image = self.camera.render(body.position_m, body.rotation)
+        return self._add_noise(self.camera.render(body.position_m, body.rotation))
+
+    def _add_noise(self, image: np.ndarray) -> np.ndarray:
         if self.settings.image_noise_std > 0.0:
             noise = self._rng.normal(0.0, self.settings.image_noise_std, image.shape)
             image = np.clip(image + noise, 0, 255).astype(np.uint8)

@@ -28,7 +28,9 @@ from support.zenoh_sessions import loopback_nodes
 
 FRAME_TIMEOUT_S = 5.0
 SILENCE_S = 0.25  # long enough to see that nothing comes, well inside the lockstep timeout
-LOCKSTEP = SimSettings(clock="lockstep", width=160, height=120, lockstep_timeout_s=0.6, end_state_hz=10.0)
+LOCKSTEP = SimSettings(clock="lockstep", width=160, height=120, lockstep_timeout_s=0.6, end_state_hz=10.0,
+                       render_process=False)
+LOCKSTEP_RENDER_PROCESS = dataclasses.replace(LOCKSTEP, render_process=True)
 
 
 @dataclass
@@ -78,9 +80,12 @@ def navigator(request: pytest.FixtureRequest) -> Iterator[Navigator]:
     assert not thread.is_alive(), "camera_sim did not stop"
 
 
+@pytest.mark.parametrize("navigator", [LOCKSTEP, LOCKSTEP_RENDER_PROCESS], indirect=True,
+                         ids=["render here", "render process"])
 def test_lockstep_advances_only_as_frames_are_answered(navigator: Navigator, caplog) -> None:
     caplog.set_level(logging.INFO, logger="services.camera_sim.shell")
     commands: dict[int, VelocitySetpoint] = {}  # frame seq -> the command that answered it
+    images: dict[int, np.ndarray] = {}  # frame seq -> the image on the wire
     land_after: int | None = None
 
     image, state = navigator.next_frame()
@@ -107,6 +112,7 @@ def test_lockstep_advances_only_as_frames_are_answered(navigator: Navigator, cap
         image, state = navigator.next_frame()
         assert image is not None, f"no frame after {navigator.states[-1]}"
         seq = image.seq
+        images[seq] = image.to_array()
         if state.phase in (Phase.LANDED, Phase.CRASHED):
             break
         assert seq < 400, f"still {state.phase} after {seq} frames"
@@ -142,8 +148,9 @@ def test_lockstep_advances_only_as_frames_are_answered(navigator: Navigator, cap
     assert len(after) >= 4 and all(s.phase == Phase.LANDED for s in after)
     assert [s.seq for s in after] == list(range(after[0].seq, after[0].seq + len(after))), "state seq keeps counting"
 
-    # The same commands at the same frames, in the core alone, give the same flight bit for bit. The answer to
-    # frame N acts from frame N+1 on (the simulator computes N+1 while N is being answered).
+    # The same commands at the same frames, in the core alone, give the same flight bit for bit, and the same
+    # pictures (also when the shell renders in a process of its own). The answer to frame N acts from frame N+1 on
+    # (the simulator computes N+1 while N is being answered).
     replay = Simulation(load_track(LOCKSTEP.world), LOCKSTEP)
     replay.advance_to_next_frame()
     by_seq = {s.seq: s for s in navigator.states if s.seq <= image.seq}
@@ -159,13 +166,17 @@ def test_lockstep_advances_only_as_frames_are_answered(navigator: Navigator, cap
         wire = by_seq[frame.seq]
         assert (wire.position, wire.velocity, wire.rpy, wire.phase.value) == (
             frame.state.position, frame.state.velocity, frame.state.rpy, frame.state.phase.value), f"frame {seq + 1}"
+        if frame.seq in images:
+            assert np.array_equal(images[frame.seq], frame.image_bgr), f"the image of frame {frame.seq}"
+    assert len(images) > 100
     replay.close()
 
 
 REALTIME = dataclasses.replace(LOCKSTEP, clock="realtime", altitude_m=0.5, failsafe_s=0.3)
 
 
-@pytest.mark.parametrize("navigator", [REALTIME], indirect=True)
+@pytest.mark.parametrize("navigator", [REALTIME, dataclasses.replace(REALTIME, render_process=True)], indirect=True,
+                         ids=["render here", "render process"])
 def test_realtime_is_paced_by_the_wall_clock_and_hovers_without_commands(navigator: Navigator) -> None:
     image, state = navigator.next_frame()
     arrivals, stamps = [time.monotonic()], [image.stamp_ns]
