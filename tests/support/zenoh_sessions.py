@@ -1,7 +1,8 @@
-"""Zenoh sessions of the tests on loopback: free ports, and nodes joined by explicit endpoints.
+"""The tests' own Zenoh sessions on loopback: free ports, nodes joined by explicit endpoints, a session's inbox of
+one vehicle's topics, and stopping the service processes a test started.
 
-Every session is in peer mode with multicast scouting off (the project's default): one listens on a free loopback
-port, the others connect to it, so tests that run at the same time never see each other's traffic.
+The nodes are in peer mode with multicast scouting off (the project's default): one listens on a free loopback port,
+the others connect to it, so tests that run at the same time never see each other's traffic.
 """
 
 from __future__ import annotations
