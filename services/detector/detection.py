@@ -224,7 +224,17 @@ def hough(edge_map: np.ndarray, params: DetectionParams) -> np.ndarray:
     return segments
 
 
-_ROW_ORDER = np.array([0, 3, 2, 1])  # segment columns x1, y1, x2, y2 taken as x1, y2, x2, y1
+def _row_dots_vecdot(rows: np.ndarray, weights: np.ndarray) -> list[float]:
+    """Dot product of each row with ``weights``, as Python floats: one np.vecdot call (numpy >= 2)."""
+    return np.vecdot(rows, weights).tolist()
+
+
+def _row_dots_loop(rows: np.ndarray, weights: np.ndarray) -> list[float]:
+    """The same as ``_row_dots_vecdot``, one np.dot per row, for numpy 1.x (pyproject allows numpy >= 1.26)."""
+    return [float(np.dot(row, weights)) for row in rows]
+
+
+_row_dots = _row_dots_vecdot if hasattr(np, "vecdot") else _row_dots_loop
 
 
 def centroid_and_angle(segments: np.ndarray) -> tuple[tuple[float, float], float] | None:
@@ -233,24 +243,28 @@ def centroid_and_angle(segments: np.ndarray) -> tuple[tuple[float, float], float
     Segments have no direction (a->b is b->a), so the mean direction is taken on doubled angles, which makes
     both orderings and lines near the horizontal (+-90 degrees) average correctly. None when all lengths are 0.
     """
-    # One contiguous (4, N) copy with rows x1, y2, x2, y1, so that both coordinates go through each operation at
-    # once (half the numpy calls of working column by column) while every row stays contiguous: float32 sums and
-    # BLAS dot products are then computed exactly as on separate columns. The row order makes the differences
-    # dx = x2 - x1 and y1 - y2 = -dy, which is what atan2 needs (and hypot ignores signs).
-    rows = segments.T[_ROW_ORDER]
-    delta = rows[2:] - rows[:2]
-    dx, minus_dy = delta
-    lengths = np.hypot(dx, minus_dy)
+    # Everything on one contiguous (4, N) float32 copy, rows x1, y1, x2, y2, so that each numpy call handles both
+    # coordinates (or all four sums) at once, while every row stays contiguous: the float32 sum, the elementwise
+    # operations and the dot products (np.vecdot runs numpy's dot loop row by row) are the very ones computed on
+    # separate columns, so the result is the same to the bit. Tests compare it with the column-by-column original.
+    rows = segments.T.copy()
+    dx, dy = rows[2:] - rows[:2]
+    lengths = np.hypot(dx, dy)
     total = float(np.add.reduce(lengths))
     if total <= 0.0:
         return None
-    mid = rows[:2] + rows[2:]
-    mid *= 0.5
-    centroid = (float(mid[0] @ lengths) / total, float(mid[1] @ lengths) / total)
     # Angle from the vertical of the upward-pointing direction: atan2(dx, -dy) because image y points down.
-    doubled = np.arctan2(dx, minus_dy)
-    doubled *= 2.0
-    angle = 0.5 * math.degrees(math.atan2(float(np.sin(doubled) @ lengths), float(np.cos(doubled) @ lengths)))
+    doubled = np.arctan2(dx, -dy)
+    doubled += doubled  # 2 * angle, exactly
+    # The rows become the four things to weight by length: x1 + x2, y1 + y2 (twice the midpoints; the 0.5 is
+    # applied to the sums, which is exact: halving commutes with rounding short of float32's subnormals, far below
+    # any pixel coordinate), sin and cos of the doubled angles.
+    rows[:2] += rows[2:]
+    np.sin(doubled, out=rows[2])
+    np.cos(doubled, out=rows[3])
+    twice_x, twice_y, sin_sum, cos_sum = _row_dots(rows, lengths)
+    centroid = (twice_x * 0.5 / total, twice_y * 0.5 / total)
+    angle = 0.5 * math.degrees(math.atan2(sin_sum, cos_sum))
     if angle <= -90.0:  # keep the documented range (-90, 90]
         angle += 180.0
     return centroid, angle

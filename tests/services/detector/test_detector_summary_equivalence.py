@@ -234,6 +234,18 @@ def test_masks_on_every_border_and_edge_case() -> None:
         assert_same(mask, frozen([[0, height - 1, width - 1, 0]]))
 
 
+def test_row_dots_are_numpy_dot_products_row_by_row() -> None:
+    """np.vecdot (numpy >= 2) and the numpy 1.x fallback both give np.dot of each contiguous row, to the bit."""
+    rng = np.random.default_rng(3)
+    for count in (1, 2, 3, 7, 8, 9, 16, 31, 33, 64, 150, 1000):
+        rows = rng.uniform(-700.0, 700.0, (4, count)).astype(np.float32)
+        weights = rng.uniform(0.0, 800.0, count).astype(np.float32)
+        expected = [float(np.dot(row, weights)) for row in rows]
+        assert detection._row_dots_loop(rows, weights) == expected
+        if hasattr(np, "vecdot"):
+            assert detection._row_dots_vecdot(rows, weights) == expected, f"{count} segments"
+
+
 def test_segments_near_the_horizontal_and_undirected() -> None:
     """Angles at and around +-90 degrees (the doubled-angle wrap) and both orderings of a segment."""
     mask = np.zeros((240, 320), np.uint8)
