@@ -117,7 +117,7 @@ class RenderProcess:
         if len(self._in_flight) >= MAX_IN_FLIGHT:
             raise RenderProcessError(f"frames {list(self._in_flight)} are still being rendered")
         if not self._ready:
-            self._expect(READY, self.start_timeout_s, "to build its world")
+            self._expect(READY, self.start_timeout_s, "building its world")
             self._ready = True
         request = _REQUEST.pack(capture.seq, *capture.position_m, *capture.orientation_xyzw,
                                 *np.asarray(capture.rotation, dtype=float).ravel())
@@ -132,7 +132,7 @@ class RenderProcess:
         if not self._in_flight or self._in_flight[0] != capture.seq:
             raise RenderProcessError(f"frame {capture.seq} is not the next to finish (in flight: "
                                      f"{list(self._in_flight)})")
-        body = self._expect(DONE, self.frame_timeout_s, f"to render frame {capture.seq}")
+        body = self._expect(DONE, self.frame_timeout_s, f"rendering frame {capture.seq}")
         self._in_flight.popleft()
         (seq,) = _DONE.unpack(body)
         if seq != capture.seq:
@@ -158,7 +158,8 @@ class RenderProcess:
         self._map.close()
 
     def _expect(self, kind: bytes, timeout_s: float, what: str) -> bytes:
-        """The body of the child's next message, which must be ``kind``; RenderProcessError otherwise."""
+        """The body of the child's next message, which must be ``kind``; RenderProcessError otherwise (``what``: what
+        the child is doing meanwhile, for the message)."""
         deadline = time.monotonic() + timeout_s
         try:
             while not self._conn.poll(max(deadline - time.monotonic(), 0.0)):
@@ -167,7 +168,7 @@ class RenderProcess:
                                              f"{what}")
             message = self._conn.recv_bytes()
         except (EOFError, OSError):
-            raise self._died(f"died before {what.removeprefix('to ')}") from None
+            raise self._died(f"died while {what}") from None
         if message[:1] == ERROR:
             raise RenderProcessError(f"render process failed: {message[1:].decode(errors='replace')}")
         if message[:1] != kind:

@@ -114,11 +114,20 @@ def test_two_frames_in_flight_finish_in_order_and_close_ends_the_child(sim: Simu
 def test_a_dead_render_process_is_a_clear_error(sim: Simulation) -> None:
     with RenderProcess(sim.track, sim.settings) as renderer:
         renderer.render(sim.capture_frame())
-        os.kill(renderer.pid, signal.SIGKILL)
+        os.kill(renderer.pid, signal.SIGSTOP)  # so that it surely dies with the frame in flight
         capture = sim.capture_frame()
-        with pytest.raises(RenderProcessError, match=r"render process \(pid \d+\) .*killed by signal 9"):
-            renderer.start(capture)
+        renderer.start(capture)
+        os.kill(renderer.pid, signal.SIGKILL)
+        with pytest.raises(RenderProcessError, match=r"render process \(pid \d+\) died while rendering frame 1: it "
+                                                     r"was killed by signal 9"):
             renderer.finish(capture)
+    with RenderProcess(sim.track, sim.settings) as renderer:
+        renderer.render(sim.capture_frame())
+        os.kill(renderer.pid, signal.SIGKILL)
+        renderer.process.wait(GONE_WITHIN_S)
+        with pytest.raises(RenderProcessError, match=r"render process \(pid \d+\) could not be sent frame 3 .*: it "
+                                                     r"was killed by signal 9"):
+            renderer.start(sim.capture_frame())
 
 
 def test_a_render_process_that_does_not_answer_times_out(sim: Simulation) -> None:
@@ -128,7 +137,7 @@ def test_a_render_process_that_does_not_answer_times_out(sim: Simulation) -> Non
         try:
             capture = sim.capture_frame()
             renderer.start(capture)
-            with pytest.raises(RenderProcessError, match="took more than 0.5 s to render frame 1"):
+            with pytest.raises(RenderProcessError, match="took more than 0.5 s rendering frame 1"):
                 renderer.finish(capture)
         finally:
             os.kill(renderer.pid, signal.SIGCONT)
