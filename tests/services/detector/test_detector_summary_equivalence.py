@@ -1,10 +1,11 @@
 """The cheaper detection gives exactly the Detection of the implementation it replaced.
 
 The ``reference_*`` functions below are that implementation, kept verbatim (commit e8c58fd): the HSV bounds built
-as arrays every frame, erosion and dilation as two calls, one numpy operation per column of the segments, and the
-bottom-border profile as ``mask[...].max(axis=0) > 0`` with ``np.diff`` over its columns. Every field is compared
-with ``==`` (floats bit for bit, no tolerance) on random masks and segments, on masks built to sit on each
-decision's edge, on drawn and warped frames, on the 21 real floor photos and on frames rendered by camera_sim.
+as arrays every frame, erosion and dilation as two calls, Canny on the whole mask, one numpy operation per column
+of the segments, and the bottom-border profile as ``mask[...].max(axis=0) > 0`` with ``np.diff`` over its columns.
+Every field is compared with ``==`` (floats bit for bit, no tolerance), and every intermediate image pixel for
+pixel, on random masks and segments, on masks built to sit on each decision's edge, on drawn and warped frames, on
+the 21 real floor photos and on frames rendered by camera_sim.
 """
 
 from __future__ import annotations
@@ -120,9 +121,13 @@ def assert_same(mask: np.ndarray, segments: np.ndarray, params: DetectionParams 
     return new
 
 
+def reference_edges(mask: np.ndarray, params: DetectionParams) -> np.ndarray:
+    return cv2.Canny(mask, params.canny_low, params.canny_high)
+
+
 def reference_detect(image_bgr: np.ndarray, params: DetectionParams) -> Detection:
     mask = reference_clean(reference_threshold(image_bgr, params), params)
-    return reference_summarise(mask, detection.hough(detection.edges(mask, params), params), params)
+    return reference_summarise(mask, detection.hough(reference_edges(mask, params), params), params)
 
 
 def assert_same_detection(image_bgr: np.ndarray, params: DetectionParams = PARAMS) -> Detection:
@@ -132,6 +137,7 @@ def assert_same_detection(image_bgr: np.ndarray, params: DetectionParams = PARAM
     colour_mask = reference_threshold(image_bgr, params)
     assert np.array_equal(stages.colour_mask, colour_mask), "threshold"
     assert np.array_equal(stages.mask, reference_clean(colour_mask, params)), "clean"
+    assert np.array_equal(stages.edges, reference_edges(stages.mask, params)), "edges"
     for new in (detection.detect(image_bgr, params), stages.detection):
         for name in FIELDS:
             a, b = getattr(new, name), getattr(old, name)
@@ -244,6 +250,31 @@ def test_row_dots_are_numpy_dot_products_row_by_row() -> None:
         assert detection._row_dots_loop(rows, weights) == expected
         if hasattr(np, "vecdot"):
             assert detection._row_dots_vecdot(rows, weights) == expected, f"{count} segments"
+
+
+def test_edges_of_the_bounding_box_are_the_edges_of_the_whole_mask() -> None:
+    """Canny on the mask's bounding box grown by CANNY_REACH_PX gives the whole-image edge map, pixel for pixel:
+    random masks, masks at every border and corner, speckle, empty and full masks, tiny images, other thresholds."""
+    rng = np.random.default_rng(11)
+    masks = [random_mask(rng, *size) for size in [(320, 240), (160, 120), (640, 480), (37, 23)] for _ in range(150)]
+    for _ in range(100):
+        speckle = np.where(rng.random((240, 320)) < rng.uniform(0.0001, 0.05), 255, 0).astype(np.uint8)
+        masks.append(speckle)
+    for top, left in ((0, 0), (0, 300), (220, 0), (220, 300), (1, 1), (3, 3), (4, 4), (100, 150)):
+        mask = np.zeros((240, 320), np.uint8)
+        mask[top:top + 20, left:left + 20] = 255
+        masks.append(mask)
+    masks += [np.zeros((240, 320), np.uint8), np.full((240, 320), 255, np.uint8), np.zeros((1, 1), np.uint8),
+              np.full((1, 1), 255, np.uint8), np.full((3, 5), 255, np.uint8)]
+    variants = [PARAMS, dataclasses.replace(PARAMS, canny_low=1.0, canny_high=1.0),
+                dataclasses.replace(PARAMS, canny_low=200.0, canny_high=254.0)]
+    for index, mask in enumerate(masks):
+        params = variants[index % len(variants)]
+        expected = reference_edges(mask, params)
+        got = detection.edges(mask, params)
+        assert got.shape == expected.shape and got.dtype == expected.dtype
+        assert np.array_equal(got, expected), f"mask {index}: {np.count_nonzero(got != expected)} pixels differ"
+        assert np.array_equal(detection.edges(mask, params, cv2.boundingRect(mask)), expected)
 
 
 def test_segments_near_the_horizontal_and_undirected() -> None:
