@@ -64,6 +64,7 @@ _REQUEST = struct.Struct("<q3d4d9d")  # seq, position, quaternion (x, y, z, w), 
 _DONE = struct.Struct("<q")
 READY, DONE, ERROR = b"r", b"d", b"e"
 PR_SET_PDEATHSIG = 1
+PARENT_GONE = (EOFError, BrokenPipeError, ConnectionResetError)  # what the child's socket raises once the parent left
 
 
 class RenderProcessError(RuntimeError):
@@ -205,19 +206,12 @@ def serve(conn: Connection, shared: mmap.mmap) -> int:
         p, body_id, camera = sim.client, sim.vehicle.body_id, sim.camera
         conn.send_bytes(READY)
         while True:
-            try:
-                request = conn.recv_bytes()
-            except (EOFError, OSError):
-                return 0
-            values = _REQUEST.unpack(request)
+            values = _REQUEST.unpack(conn.recv_bytes())
             seq, position, orientation = values[0], values[1:4], values[4:8]
             rotation = np.array(values[8:17]).reshape(3, 3)
             p.resetBasePositionAndOrientation(body_id, position, orientation)
             np.copyto(pixels[seq % MAX_IN_FLIGHT], camera.render_rgba(np.array(position), rotation))
-            try:
-                conn.send_bytes(DONE + _DONE.pack(seq))
-            except OSError:  # the parent closed the socket while this frame was rendering: it is stopping
-                return 0
+            conn.send_bytes(DONE + _DONE.pack(seq))
     finally:
         del pixels
         sim.close()
@@ -233,6 +227,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.close(memfd)
     try:
         return serve(conn, shared)
+    except PARENT_GONE:  # it closed the socket (it is stopping, maybe before this process was even ready) or died
+        return 0
     except Exception as exc:
         try:
             conn.send_bytes(ERROR + f"{type(exc).__name__}: {exc}".encode())

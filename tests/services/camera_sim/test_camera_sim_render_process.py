@@ -111,6 +111,14 @@ def test_two_frames_in_flight_finish_in_order_and_close_ends_the_child(sim: Simu
     renderer.close()  # twice is harmless
 
 
+def test_closed_before_it_was_ready_the_child_goes_quietly(sim: Simulation, capfd: pytest.CaptureFixture) -> None:
+    """camera_sim stopping right after it started (e.g. `mavline up` with a partner that refused its settings)."""
+    renderer = RenderProcess(sim.track, sim.settings)
+    renderer.close()  # the child is still importing pybullet or building its world
+    assert renderer.process.returncode in (0, -signal.SIGKILL)
+    assert "Traceback" not in capfd.readouterr().err
+
+
 def test_a_dead_render_process_is_a_clear_error(sim: Simulation) -> None:
     with RenderProcess(sim.track, sim.settings) as renderer:
         renderer.render(sim.capture_frame())
