@@ -33,6 +33,7 @@ import zenoh
 
 from common import config, topics
 from common.freshness import Presence, PresenceChange, SequenceGuard
+from common.heap import HeapTrimmer
 from common.messages import ENCODING, Message, MessageError
 from common.topics import Topic
 
@@ -362,7 +363,7 @@ def service_main(
     log.info("settings: %s", config.describe(settings))
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
-        with Node(service, common, announce_on_enter=False) as node:
+        with Node(service, common, announce_on_enter=False) as node, HeapTrimmer():
             try:
                 return run(node, settings) or 0
             except KeyboardInterrupt:
