@@ -182,7 +182,10 @@ class BaselineStages:
 
 def time_detectors(frames: Sequence[np.ndarray], repeats: int, warmup: int = 10) -> dict[str, Any]:
     """Per-frame time of the shipped ``LineDetector.process`` and of ``PaperBaseline.process`` over ``repeats``
-    frames each (the frames cycled, in order, 30 Hz stamps), interleaved; then, in a second pass, each stage."""
+    frames each (the frames cycled, in order, 30 Hz stamps), interleaved; then, in a second pass, each stage.
+
+    The two take turns at going first on a frame: the second one finds the image already in the CPU's caches (the
+    shipped pipeline always going first cost it 2-3 % of the ratio)."""
     settings = shipped_settings()
     shipped, baseline = LineDetector(settings), PaperBaseline()
     shipped_s: list[float] = []
@@ -191,14 +194,23 @@ def time_detectors(frames: Sequence[np.ndarray], repeats: int, warmup: int = 10)
     clock = time.perf_counter
     for k in range(warmup + repeats):
         image, stamp_ns = frames[k % len(frames)], k * FRAME_PERIOD_NS
-        started = clock()
-        result = shipped.process(image, k, stamp_ns)
-        middle = clock()
-        answer = baseline.process(image, stamp_ns)
-        ended = clock()
+        if k % 2 == 0:
+            started = clock()
+            result = shipped.process(image, k, stamp_ns)
+            middle = clock()
+            answer = baseline.process(image, stamp_ns)
+            ended = clock()
+            shipped_took, baseline_took = middle - started, ended - middle
+        else:
+            started = clock()
+            answer = baseline.process(image, stamp_ns)
+            middle = clock()
+            result = shipped.process(image, k, stamp_ns)
+            ended = clock()
+            baseline_took, shipped_took = middle - started, ended - middle
         if k >= warmup:
-            shipped_s.append(middle - started)
-            baseline_s.append(ended - middle)
+            shipped_s.append(shipped_took)
+            baseline_s.append(baseline_took)
             found["shipped"] += result.detection.found
             found["baseline"] += answer.raw is not None
     stage_s: dict[str, dict[str, list[float]]] = {name: {s: [] for s in STAGES} for name in ("shipped", "baseline")}
@@ -206,7 +218,7 @@ def time_detectors(frames: Sequence[np.ndarray], repeats: int, warmup: int = 10)
         "shipped": ShippedStages(settings).run, "baseline": BaselineStages().run}
     for k in range(warmup + repeats):
         image, stamp_ns = frames[k % len(frames)], k * FRAME_PERIOD_NS
-        for name, run in runners.items():
+        for name, run in (runners.items() if k % 2 == 0 else reversed(runners.items())):
             scratch: dict[str, list[float]] = {s: [] for s in STAGES}
             run(image, stamp_ns, scratch)
             if k >= warmup:
