@@ -55,7 +55,8 @@ def test_up_unknown_option_is_exit_2() -> None:
     assert "unrecognized arguments" in result.stderr
 
 
-@pytest.mark.parametrize("args", [["router"], ["health", "detector"], ["replay", "flight.mcap"], ["view"], ["detect"]],
+@pytest.mark.parametrize("args", [["router"], ["health", "detector"], ["replay", "flight.mcap"], ["view"], ["detect"],
+                                  ["report", "runs/x"]],
                          ids=lambda args: args[0])
 def test_unknown_option_is_one_line_and_exit_2(args: list[str]) -> None:
     """The commands with their own parser say it as the services and `mavline up` do: no usage dump."""

@@ -10,7 +10,6 @@ Exit codes of the command: 0 report written, 2 bad input (missing or incomplete 
 
 from __future__ import annotations
 
-import argparse
 import base64
 import html
 import json
@@ -24,6 +23,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, TextIO
 
+from common import config
 from services.monitor.figures import DPI, FIGURES
 from services.monitor.progress import ProgressLine
 from services.monitor.run_data import RunData, RunDataError, load_run
@@ -278,7 +278,7 @@ def build_report(run_dir: str | Path, out_dir: str | Path | None = None, progres
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog=PROG, description="Build the flight report (figures and report.html) "
+    parser = config.CommandLineParser(prog=PROG, description="Build the flight report (figures and report.html) "
                                                             "from a run folder written by the monitor.")
     parser.add_argument("run_dir", metavar="RUN_DIR", help="run folder (holds metrics.json, state.csv, ...)")
     parser.add_argument("--out", metavar="DIR", help="write the report here instead of into RUN_DIR")
