@@ -5,7 +5,6 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -15,15 +14,9 @@ from pathlib import Path
 import zenoh
 
 from common import config
+from support.zenoh_sessions import free_port  # re-exported: the deploy tests import it from here
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def free_port() -> int:
-    """A TCP port on loopback that nothing listens on right now."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def open_session(mode: str = "peer", connect: Sequence[str] = (), listen: Sequence[str] = ()) -> zenoh.Session:
