@@ -305,9 +305,8 @@ class Simulation:
         while self._step_index < due:
             self.step()
         body = self.vehicle.state()
-        _, orientation = self._p.getBasePositionAndOrientation(self.vehicle.body_id)
         capture = FrameCapture(self._frame_seq, self.stamp_ns, self.state(self._frame_seq), body.position_m,
-                               tuple(orientation), body.rotation)  # type: ignore[arg-type]
+                               self.vehicle.orientation_xyzw(), body.rotation)
         self._frame_seq += 1
         return capture
 

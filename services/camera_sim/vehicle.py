@@ -83,6 +83,7 @@ class Quadrotor:
         """The body's state now (read from pybullet once per physics step, then cached)."""
         if self._state is None:
             position, quaternion = self._p.getBasePositionAndOrientation(self.body_id)
+            self._orientation_xyzw: tuple[float, float, float, float] = tuple(quaternion)  # type: ignore[assignment]
             velocity, omega = self._p.getBaseVelocity(self.body_id)
             rotation = np.array(self._p.getMatrixFromQuaternion(quaternion)).reshape(3, 3)
             omega_world = np.array(omega)
@@ -95,3 +96,8 @@ class Quadrotor:
                 yaw_rate_rps=float(omega_world[2]),
             )
         return self._state
+
+    def orientation_xyzw(self) -> tuple[float, float, float, float]:
+        """The body's orientation now as pybullet's quaternion (x, y, z, w), read with :meth:`state`."""
+        self.state()
+        return self._orientation_xyzw
