@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import math
 import os
 import sys
@@ -192,22 +193,19 @@ def time_detectors(frames: Sequence[np.ndarray], repeats: int, warmup: int = 10)
     baseline_s: list[float] = []
     found = {"shipped": 0, "baseline": 0}
     clock = time.perf_counter
+
+    def timed(run: Callable[[], Any]) -> tuple[Any, float]:
+        started = clock()
+        return run(), clock() - started
+
     for k in range(warmup + repeats):
         image, stamp_ns = frames[k % len(frames)], k * FRAME_PERIOD_NS
-        if k % 2 == 0:
-            started = clock()
-            result = shipped.process(image, k, stamp_ns)
-            middle = clock()
-            answer = baseline.process(image, stamp_ns)
-            ended = clock()
-            shipped_took, baseline_took = middle - started, ended - middle
+        run_shipped = functools.partial(shipped.process, image, k, stamp_ns)
+        run_baseline = functools.partial(baseline.process, image, stamp_ns)
+        if k % 2 == 0:  # a tuple's items are evaluated left to right: the first one named runs first
+            (result, shipped_took), (answer, baseline_took) = timed(run_shipped), timed(run_baseline)
         else:
-            started = clock()
-            answer = baseline.process(image, stamp_ns)
-            middle = clock()
-            result = shipped.process(image, k, stamp_ns)
-            ended = clock()
-            baseline_took, shipped_took = middle - started, ended - middle
+            (answer, baseline_took), (result, shipped_took) = timed(run_baseline), timed(run_shipped)
         if k >= warmup:
             shipped_s.append(shipped_took)
             baseline_s.append(baseline_took)
