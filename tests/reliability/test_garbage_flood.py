@@ -30,7 +30,10 @@ from .reliability_harness import Flight, write_bend_track
 
 pytestmark = pytest.mark.integration
 
-LEG_M = 2.0  # two legs joined by a 45-degree bend: a disturbed loop would show as cross-track error there
+# Two legs joined by a 45-degree bend: a disturbed loop would show as cross-track error there. Long enough that the
+# route outlasts the flood's 10.5 s of wall time even when lockstep runs fast: 2 m legs (20 s of flight) were flown
+# and landing in 10 s once lockstep passed 2x real time.
+LEG_M = 4.0
 FLOOD_MESSAGES = 10_500  # at least: 1,500 per topic; the flood goes on until the vehicle has flown the bend
 FLOOD_CAP = 35_000
 PAST_THE_BEND_Y_M = 0.3
