@@ -234,6 +234,13 @@ class BirdsEye:
         """(R, C) float32: each paint cell's distance to the nearest cell without paint (m; 0 off the paint)."""
         return cv2.distanceTransform(self.paint.astype(np.uint8), cv2.DIST_L2, 5) * np.float32(self.cell_m)
 
+    @functools.cached_property
+    def paint_distance_max3_m(self) -> np.ndarray:
+        """(R + 2, C + 2) float32: the largest ``paint_distance_m`` in each cell's 3 x 3 neighbourhood, on the grid
+        padded by one cell (cell (r, c) at [r + 1, c + 1]; off the grid counts as 0, as off the paint)."""
+        padded = np.pad(self.paint_distance_m, 1)
+        return cv2.dilate(padded, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+
 
 @functools.lru_cache(maxsize=8)
 def _image_border(width_px: int, height_px: int) -> np.ndarray:

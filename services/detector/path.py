@@ -36,13 +36,28 @@ from services.detector.floor import BirdsEye
 
 FREE = -1  # a chain end that touches no node
 SPUR_WIDTHS = 2.0  # freely ending chains shorter than this many line widths are spurs
-LINE_WIDTH_QUANTILE = 0.25  # of the skeleton's distance to the paint's edge: the line's half-width
 NEIGHBOURS_8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
 
 
 def norms(vectors: np.ndarray) -> np.ndarray:
     """(N, 2) -> (N,) lengths: the values of np.linalg.norm(vectors, axis=1), with less overhead per call."""
     return np.sqrt(np.einsum("ij,ij->i", vectors, vectors))
+
+
+def lower_quartile(values: np.ndarray) -> float:
+    """The values' 25th percentile: the value of ``np.quantile(values, 0.25)`` (its linear method, to the bit, for
+    float32 and float64), for a fraction of its cost per call (one partition)."""
+    values = np.asarray(values)
+    count = len(values)
+    position = 0.25 * (count - 1)  # exact in binary: the weight below is 0, 0.25, 0.5 or 0.75
+    below = int(position)
+    above = min(below + 1, count - 1)
+    ordered = np.partition(values, (below, above)) if count > 1 else values
+    low, high = ordered[below], ordered[above]
+    weight = position - below
+    # np.quantile's interpolation, which counts from the nearer neighbour
+    value = high - (high - low) * (1.0 - weight) if weight >= 0.5 else low + (high - low) * weight
+    return float(values.dtype.type(value))
 
 
 def step_vectors(points: np.ndarray) -> np.ndarray:
@@ -193,9 +208,9 @@ def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None =
     width_m = 2.0 * float(np.median(distance[skel])) * view.cell_m if skel.any() else 0.0
     spur_m = max(params.spur_m, SPUR_WIDTHS * width_m)
     # Where two legs of the line lie side by side (a sharp hairpin's vertex) the paint is wider than the line: the
-    # line's own width is a low quantile of the skeleton's distance to the edge, off the view's border (which cuts).
+    # line's own width is the lower quartile of the skeleton's distance to the edge, off the view's border (which cuts).
     inner = skel & view.seen_at_cells(BORDER_TRIM_CELLS)[row0:row1, col0:col1]
-    stripe_m = 2.0 * float(np.quantile(distance[inner], LINE_WIDTH_QUANTILE)) * view.cell_m if inner.any() else width_m
+    stripe_m = 2.0 * lower_quartile(distance[inner]) * view.cell_m if inner.any() else width_m
     fold_half_width = 0.5 * (line_width_m if line_width_m else stripe_m)
     graph = _prune(chains, nodes, params, view, spur_m, fold_half_width)
     return Graph(graph.chains, graph.nodes, graph.node_chains, stripe_m)
@@ -575,14 +590,14 @@ def _other_end(graph: Graph, index: int, end: int) -> int:
 
 def _radius_along(view: BirdsEye, points: np.ndarray) -> np.ndarray:
     """(N,) the paint's half-width (m) at each point: its distance to the paint's edge, the largest in a 3 x 3 cell
-    neighbourhood (a smoothed skeleton point may sit a cell off the ridge)."""
-    distance = view.paint_distance_m
-    rows, cols = distance.shape
-    cells = np.rint(view.to_cells(points)).astype(int)
+    neighbourhood (a smoothed skeleton point may sit a cell off the ridge); 0 for a point off the grid by more than a
+    cell."""
+    largest = view.paint_distance_max3_m
+    cells = np.rint(view.to_cells(points)).astype(int) + 1
+    rows, cols = largest.shape
+    inside = (cells[:, 0] >= 0) & (cells[:, 0] < rows) & (cells[:, 1] >= 0) & (cells[:, 1] < cols)
     result = np.zeros(len(points))
-    for i, (r, c) in enumerate(cells):
-        patch = distance[max(r - 1, 0):min(r + 2, rows), max(c - 1, 0):min(c + 2, cols)]
-        result[i] = float(patch.max()) if patch.size else 0.0
+    result[inside] = largest[cells[inside, 0], cells[inside, 1]]
     return result
 
 

@@ -31,7 +31,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.detector.floor import BirdsEye, CapturePose
-from services.detector.path import BranchingPoint, PathParams, Trace, build_graph, norms, step_vectors, trace, unfold
+from services.detector.path import (BranchingPoint, PathParams, Trace, build_graph, lower_quartile, norms, step_vectors,
+                                    trace, unfold)
 
 log = logging.getLogger(__name__)
 
@@ -270,8 +271,8 @@ class RouteTracker:
         self._widths.clear()
 
     def line_width_m(self) -> float | None:
-        """The line's width (m) over the last frames (a low quantile: a fold widens the paint), or None."""
-        return float(np.quantile(np.array(self._widths), 0.25)) if self._widths else None
+        """The line's width (m) over the last frames (their lower quartile: a fold widens the paint), or None."""
+        return lower_quartile(np.array(self._widths)) if self._widths else None
 
     def reset_memory(self) -> None:
         """Forget the remembered path (the branching points met are kept)."""

@@ -97,3 +97,19 @@ def test_rays_above_the_horizon_miss_the_floor() -> None:
     camera = floor.CameraModel(320, 240, 70.0, 10.0, (0.0, 0.0, -0.05))  # nearly level: the top rows see the sky
     points = floor.pixels_to_floor(camera, floor.CapturePose(1.0), np.array([[160.0, 0.0], [160.0, 239.0]]))
     assert np.isnan(points[0]).all() and not np.isnan(points[1]).any()
+
+
+def test_largest_paint_distance_around_each_cell_is_the_3x3_maximum() -> None:
+    # paint_distance_max3_m serves the half-width probes of the fold test; it must be the plain 3 x 3 maximum, with
+    # cells off the grid counting as bare floor.
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        rows, cols = (int(n) for n in rng.integers(3, 40, 2))
+        paint = rng.random((rows, cols)) < 0.6
+        view = floor.BirdsEye(paint, np.ones_like(paint), 1.0, 0.5, 0.01)
+        distance = np.pad(view.paint_distance_m, 1)
+        expected = np.zeros_like(distance)
+        for r in range(rows + 2):
+            for c in range(cols + 2):
+                expected[r, c] = distance[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2].max()
+        assert np.array_equal(view.paint_distance_max3_m, expected)

@@ -12,6 +12,8 @@ import pytest
 
 from common.track import Route
 from services.detector import floor
+from services.detector.floor import BirdsEye
+from services.detector.path import _radius_along, lower_quartile
 from services.detector.pipeline import Capture, LineDetector
 from services.detector.settings import DetectorSettings
 
@@ -246,3 +248,27 @@ def test_a_sharp_hairpin_is_a_way_round_its_vertex_not_an_end(scene_of, turn_deg
         outgoing = (path - vertex) @ (back - vertex) / np.linalg.norm(back - vertex)
         assert outgoing.max() >= 0.15, f"frame {k}: the path does not go back along the outgoing leg"
         assert result.branch_count == 0, f"frame {k}: the vertex counted as a branching point"
+
+
+def test_lower_quartile_is_numpys_to_the_bit() -> None:
+    rng = np.random.default_rng(3)
+    for dtype in (np.float32, np.float64):
+        for _ in range(2000):
+            values = (rng.random(int(rng.integers(1, 300))) * 0.05).astype(dtype)
+            if rng.random() < 0.3:
+                values = (np.round(values * 400) / 400).astype(dtype)  # ties, as on a grid's distances
+            assert lower_quartile(values) == float(np.quantile(values, 0.25))
+
+
+def test_radius_along_takes_the_widest_paint_next_to_each_point() -> None:
+    rng = np.random.default_rng(4)
+    paint = np.zeros((30, 40), bool)
+    paint[10:20, 5:35] = True
+    view = BirdsEye(paint, np.ones_like(paint), 0.3, 0.2, 0.01)
+    cells = np.column_stack([rng.uniform(-1.4, 30.4, 500), rng.uniform(-1.4, 40.4, 500)])
+    distance = view.paint_distance_m
+    expected = []
+    for r, c in np.rint(cells).astype(int):
+        patch = distance[max(r - 1, 0):min(r + 2, 30), max(c - 1, 0):min(c + 2, 40)]
+        expected.append(float(patch.max()) if patch.size else 0.0)
+    assert np.array_equal(_radius_along(view, view.to_floor(cells)), np.array(expected))
