@@ -6,9 +6,10 @@ x forward, y left, origin under the body centre), why it stops, and the branchin
 
 1. Skeleton (scikit-image's ``skeletonize``) of the paint after a one-cell closing, so that a stripe becomes its
    centreline whatever its width.
-2. Graph: skeleton pixels with three or more neighbours are junction pixels; those within ``cluster_m`` of each
-   other form one node (an X crossing's skeleton has two junctions close together: one branching point). The rest
-   splits into chains, each an ordered list of pixels whose two ends touch a node or end freely.
+2. Graph: skeleton pixels with three or more neighbours are junction pixels (but for the fork a stripe cut by the
+   view's border ends in); those within ``cluster_m`` of each other form one node (an X crossing's skeleton has
+   two junctions close together: one branching point). The rest splits into chains, each an ordered list of
+   pixels whose two ends touch a node or end freely.
 3. Spurs: a chain that ends freely and is shorter than ``spur_m`` is dropped (the fork a square end or a sharp
    corner leaves in a skeleton); a node left with two chains is a mere joint.
 4. Trace: from the chain point nearest the start point, along the start direction, chain after chain: a joint is
@@ -170,7 +171,9 @@ def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None =
     skel = skeleton(paint)
     skel_u8 = skel.astype(np.uint8)
     neighbours = cv2.filter2D(skel_u8, -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT) - skel_u8
+    distance = cv2.distanceTransform(paint.astype(np.uint8), cv2.DIST_L2, 3)
     junction = skel & (neighbours >= 3)
+    junction &= ~_cut_forks(view, junction, distance, origin)
     if junction.any():
         disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
         node_area = cv2.dilate(junction.astype(np.uint8), disk) > 0
@@ -189,9 +192,9 @@ def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None =
     chains = [chain for chain in _chains(rest, node_ids, view, origin) if len(chain.points) >= 2]
     # The line's width: twice the median distance from the skeleton to the paint's edge. A sharp corner's skeleton
     # has a spur into the corner up to about twice the width long (a hairpin of 150 degrees: 1.6 widths).
-    distance = cv2.distanceTransform(paint.astype(np.uint8), cv2.DIST_L2, 3)
     width_m = 2.0 * float(np.median(distance[skel])) * view.cell_m if skel.any() else 0.0
     spur_m = max(params.spur_m, SPUR_WIDTHS * width_m)
+    chains = _without_cut_slivers(chains, view, spur_m)
     # Where two legs of the line lie side by side (a sharp hairpin's vertex) the paint is wider than the line: the
     # line's own width is a low quantile of the skeleton's distance to the edge, off the view's border (which cuts).
     inner = skel & view.seen_at_cells(BORDER_TRIM_CELLS)[row0:row1, col0:col1]
@@ -199,6 +202,47 @@ def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None =
     fold_half_width = 0.5 * (line_width_m if line_width_m else stripe_m)
     graph = _prune(chains, nodes, params, view, spur_m, fold_half_width)
     return Graph(graph.chains, graph.nodes, graph.node_chains, stripe_m)
+
+
+CUT_FORK_SLACK_CELLS = 2  # a skeleton fork this much nearer the view's border than the paint's edge (or less) is a cut's
+
+
+def _cut_forks(view: BirdsEye, junction: np.ndarray, distance: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """(R, C) bool, of a window of the grid whose first cell is the grid's cell ``origin``: the junction pixels
+    where the skeleton forks only because the view's border cuts the paint. A stripe cut square by the border ends
+    in a fork half its width in, as near the border as the paint's sides (``distance``: each cell's distance to the
+    paint's edge, cells); a fork that is a node there makes the stripe a branching point's short branch, or, where
+    its node takes in what is left of the stripe, loses the stripe (a T's stem under a vehicle braking over it)."""
+    cut = np.zeros_like(junction)
+    rc = np.argwhere(junction)
+    if len(rc) == 0:
+        return cut
+    margins = np.ceil(distance[rc[:, 0], rc[:, 1]]).astype(int) + CUT_FORK_SLACK_CELLS
+    points = view.to_floor((rc + origin).astype(float))
+    near_border = np.zeros(len(rc), bool)
+    for margin in np.unique(margins).tolist():
+        chosen = margins == margin
+        near_border[chosen] = ~view.seen_at(points[chosen], margin_cells=margin)
+    cut[rc[near_border, 0], rc[near_border, 1]] = True
+    return cut
+
+
+def _without_cut_slivers(chains: list[Chain], view: BirdsEye, spur_m: float) -> list[Chain]:
+    """The chains without what the view's border leaves of a stripe it cuts: chains ending freely at both ends,
+    shorter than ``spur_m``, that end beside another chain (a cut fork's prong: where the fork is no node, the walk
+    takes one prong on as the stripe's end and leaves the other as a chain of its own) or lie wholly within the
+    border's trim (a sliver of paint whose skeleton says nothing of the line's way)."""
+    kept = []
+    for index, chain in enumerate(chains):
+        if chain.start == FREE and chain.end == FREE and chain.length_m < spur_m:
+            if not view.seen_at(chain.points, margin_cells=BORDER_TRIM_CELLS + 2).any():
+                continue
+            ends = chain.points[[0, -1]]
+            if any(float(np.min(norms(other.points - end))) <= 2.0 * view.cell_m
+                   for other_index, other in enumerate(chains) if other_index != index for end in ends):
+                continue
+        kept.append(chain)
+    return kept
 
 
 # Neighbour order for walking a chain: the four edge neighbours first, then the diagonals (a staircase would

@@ -12,10 +12,11 @@ import pytest
 
 from common.track import Route
 from services.detector import floor
+from services.detector.path import BORDER_TRIM_CELLS, FREE, build_graph
 from services.detector.pipeline import Capture, LineDetector
 from services.detector.settings import DetectorSettings
 
-from rendered_frames import CAMERA, Scene, line
+from rendered_frames import CAMERA, Scene, line, line_mask, to_world
 
 FRAME_NS = 33_333_333
 ON_PAINT_M = 0.025  # path points within this of the painted centreline
@@ -246,3 +247,44 @@ def test_a_sharp_hairpin_is_a_way_round_its_vertex_not_an_end(scene_of, turn_deg
         outgoing = (path - vertex) @ (back - vertex) / np.linalg.norm(back - vertex)
         assert outgoing.max() >= 0.15, f"frame {k}: the path does not go back along the outgoing leg"
         assert result.branch_count == 0, f"frame {k}: the vertex counted as a branching point"
+
+
+def t_junction_scene(scene_of, width_m: float = 0.09):
+    """A T at the origin: the stem along +x up to the bar along y, the route on to the left (+y)."""
+    return scene_of(line([[-3.0, 0.0], [0.0, 0.0], [0.0, 2.0]], width_m),
+                    line([[0.0, 0.0], [0.0, -2.0]], width_m, role="marking"))
+
+
+# The first T of `mavline track generate --kind t-junction --seed 3 --length-m 10` (its stem from the origin) and
+# where the vehicle was, braking over it at 1 m/s, when the skeleton's fork at the cut swallowed the stem.
+SEED3_T = np.array([-0.3262, -1.76])
+SEED3_LINES = ([[0.0, 0.0], SEED3_T.tolist(), [1.2568, -2.0534]], [SEED3_T.tolist(), [-1.4078, -1.5596]])
+SEED3_POSE = (-0.3005, -1.6323, 1.0013, -0.1044, -0.1024, -1.4564)  # x, y, z, roll, pitch, yaw
+
+
+@pytest.mark.parametrize("case", ["braking over a T", "an arm cut by the side border"])
+def test_a_t_cut_by_the_border_of_the_view_keeps_its_three_branches(scene_of, case: str) -> None:
+    """Braking pitches the view forward until its near edge cuts the T's stem a few centimetres behind the bar;
+    a stripe cut square by the view's border ends in a skeleton fork. That fork is no branching point: the T has one
+    node with three chains (the stem among them, leaving the view by its near edge), and no node lies at a cut."""
+    if case == "braking over a T":
+        scene = scene_of(line(SEED3_LINES[0], 0.09), line(SEED3_LINES[1], 0.09, role="marking"))
+        x, y, z, roll, pitch, yaw = SEED3_POSE
+        junction, stem_heading = SEED3_T, np.array(SEED3_T) / np.linalg.norm(SEED3_T)
+    else:
+        scene = t_junction_scene(scene_of)
+        x, y, z, roll, pitch, yaw = -0.12, 0.0, 1.0, math.radians(3.0), math.radians(-6.0), math.radians(8.0)
+        junction, stem_heading = np.zeros(2), np.array([1.0, 0.0])
+    settings = DetectorSettings()
+    view = floor.birds_eye(line_mask(scene.render(x, y, z, roll, pitch, yaw)), CAMERA,
+                           floor.CapturePose(z, roll, pitch, x, y, yaw), settings.grid_spec())
+    graph = build_graph(view, settings.path_params())
+    nodes_world = to_world(graph.nodes, x, y, yaw)
+    assert [len(chains) for chains in graph.node_chains] == [3], f"nodes at {nodes_world.round(3).tolist()}"
+    assert np.linalg.norm(nodes_world[0] - junction) <= 0.04, "the node is the T's"
+    stem = [graph.chains[c] for c, _ in graph.node_chains[0]
+            if float(np.min((to_world(graph.chains[c].points, x, y, yaw) - junction) @ stem_heading)) < -0.04]
+    assert len(stem) == 1, "one chain runs back along the stem"
+    free_end = stem[0].points[-1] if stem[0].end == FREE else stem[0].points[0]
+    # (as near the border as the graph's own test for a branch leaving the view: the skeleton stops short of a cut)
+    assert not view.seen_at(free_end[None, :], margin_cells=BORDER_TRIM_CELLS + 2)[0], "the stem leaves the view"
