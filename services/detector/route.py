@@ -6,7 +6,8 @@ the frames' capture poses) and the branching points it has met. Each frame it
 1. starts the trace (``path.trace``) on the skeleton point nearest to where the remembered path runs under the
    vehicle, in the remembered direction (the first time, or without odometry: the paint nearest under the vehicle,
    the way that leads further ahead), so that at a crossing or beside the other leg of a hairpin it stays on its
-   own strand;
+   own strand (a trace that ends where the remembered path goes on over paint in view gives way to one started
+   further along it);
 2. at a branching point takes the branch the route plan names next (``left``, ``straight`` or ``right``, one entry
    per branching point in the order met; with none left: straight where there is a straight branch, else the
    left-most), once the point is well inside the view; a branching point is counted once: it is kept in the
@@ -320,7 +321,8 @@ class RouteTracker:
 
     # -------------------------------------------------------------------------------------------------------------
     def _trace_from_memory(self, view, graph, remembered: np.ndarray, choose, width: float | None) -> Trace | None:
-        """Trace from the first remembered point from under the vehicle on that has paint in view nearby."""
+        """Trace from the first remembered point from under the vehicle on that has paint in view nearby (and
+        whose trace does not end where the memory goes on over seen paint, if a point further on has one)."""
         ahead = cut_at(remembered, np.zeros(2))
         stations = resample(ahead, 0.05)
         # The way along the memory at a station, over 5 cm either side of it on the whole remembered path (the part
@@ -329,6 +331,11 @@ class RouteTracker:
         along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(remembered, axis=0), axis=1))])
         i, t, _, _ = project(remembered, np.zeros(2))
         here = along[i] + t * (along[i + 1] - along[i]) if len(remembered) > 1 else 0.0
+        # A trace that says the paint ends where the remembered path goes on over paint the camera sees, and that
+        # the memory does not take on past its end (as it does past a fold it knew: ``_join``), started wrong (at a
+        # fold's vertex the way along the memory points across the stripe; at a T under a vehicle braking over it,
+        # on the bar): it is kept only if no station further on gives a trace that goes on.
+        disputed = None
         for k in range(0, len(stations)):
             start = stations[k]
             station = here + 0.05 * k
@@ -338,10 +345,16 @@ class RouteTracker:
             if found is not None:
                 if k > 0:
                     found.points = np.vstack([ahead_until(ahead, start), found.points])
-                return found
+                if disputed is None:
+                    if not (_ends_against_memory(view, found, ahead)
+                            and self._join(view, found, remembered)[1] == "end"):
+                        return found
+                    disputed = found
+                elif found.end != "end":
+                    return found
             if k * 0.05 > 0.6:
                 break
-        return None
+        return disputed
 
     def _join(self, view: BirdsEye, traced: Trace, remembered: np.ndarray | None) -> tuple[np.ndarray, str]:
         points, end = traced.points, traced.end
@@ -397,6 +410,27 @@ def _turns_back(points: np.ndarray, rest: np.ndarray) -> bool:
         return False
     heading = heading / np.linalg.norm(heading)
     return bool(np.min((rest - points[-1]) @ heading) < -FOLD_BACK_M)
+
+
+MEMORY_GOES_ON_M = 0.15  # a trace's end is disputed where the remembered path goes on this far over seen paint
+
+
+def _ends_against_memory(view: BirdsEye, traced: Trace, ahead: np.ndarray) -> bool:
+    """Whether ``traced`` (floor m) ends in view (``end``) without a branching point on its way while the remembered
+    path ``ahead`` (floor m, from under the vehicle on) goes on from the trace's end over paint the camera sees for
+    MEMORY_GOES_ON_M or more (the trace then started wrong, not the memory)."""
+    if traced.end != "end" or traced.branching or len(ahead) < 2:
+        return False
+    step_m = 0.01
+    beyond = resample(cut_at(ahead, traced.points[-1]), step_m)
+    cells = np.rint(view.to_cells(beyond)).astype(int)
+    rows, cols = view.paint.shape
+    painted = 0  # the points from the trace's end on that lie on seen paint, up to the first that does not
+    for r, c in cells:
+        if not (0 <= r < rows and 0 <= c < cols and view.seen[r, c] and _paint_near(view, r, c, radius=1)):
+            break
+        painted += 1
+    return (painted - 1) * step_m >= MEMORY_GOES_ON_M
 
 
 def _point_along(points: np.ndarray, along: np.ndarray, station: float) -> np.ndarray:

@@ -288,3 +288,19 @@ def test_a_t_cut_by_the_border_of_the_view_keeps_its_three_branches(scene_of, ca
     free_end = stem[0].points[-1] if stem[0].end == FREE else stem[0].points[0]
     # (as near the border as the graph's own test for a branch leaving the view: the skeleton stops short of a cut)
     assert not view.seen_at(free_end[None, :], margin_cells=BORDER_TRIM_CELLS + 2)[0], "the stem leaves the view"
+
+
+def test_a_decided_t_stays_decided_when_braking_hides_its_stem(scene_of) -> None:
+    """Flown up the stem of a T (route plan: left), then braking hard just short of the bar (nose up 14 degrees:
+    the view's near edge passes the bar, the stem is out of view). The bar alone, seen from its middle, runs across
+    the way the remembered path went, and the trace from under the vehicle crosses it and ends at its far edge; the
+    remembered path goes on along the left arm over paint the camera sees, so it, not the end, is the way on."""
+    scene = t_junction_scene(scene_of)
+    poses = along((-1.0, 0.0), 0.0, 16) + [(-0.2 + 0.01 * k, 0.0, 0.0, 1.0, 0.0, math.radians(-14.0))
+                                           for k in range(4)]
+    results, paths = fly(scene, poses, plan=("left",))
+    assert [r.decision.choice for r in results if r.decision is not None] == ["left"]
+    for k in range(16, len(poses)):
+        assert results[k].route.end == "open", f"frame {k}: {results[k].route.end}"
+        tail = paths[k][paths[k][:, 1] > 0.15]
+        assert len(tail) >= 3 and np.all(distances(tail, [[0.0, 0.0], [0.0, 2.0]]) <= ON_PAINT_M), f"frame {k}"
