@@ -126,11 +126,14 @@ Choose = Callable[[BranchingPoint], "int | None"]  # index of the branch to take
 @dataclass(eq=False)
 class Trace:
     """points (N, 2) floor m, ordered from the start forward; end: open, end or junction; branching: the points the
-    trace went through (with the index of the branch taken) or stopped at (index None, the last one)."""
+    trace went through (with the index of the branch taken) or stopped at (index None, the last one); crossed: it
+    followed no chain, only crossed the paint at its start (the chain there runs across the start direction) to
+    where it ends (``end``)."""
 
     points: np.ndarray
     end: str
     branching: list[tuple[BranchingPoint, int | None]] = field(default_factory=list)
+    crossed: bool = False
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -564,7 +567,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
         # A free end (or a node with no way on): on to where the paint ends, then across a gap if one is there.
         end_point = tail[-1]
         painted_end = _paint_end(view, end_point, incoming, reach_m=params.spur_m)
-        if chain_now is not None and half_width > 0:
+        if chain_now is not None and half_width > 0 and not _cut_by_border(view, painted_end, 2.0 * half_width):
             # A fold: the line's two legs side by side, meeting where the paint ends (a sharp hairpin). The way on
             # is the other leg, back past the start of the stripe.
             before = np.vstack(pieces[:chain_piece]) if chain_piece > 0 else None
@@ -604,7 +607,28 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
     points = unfold(_dedupe(np.vstack(pieces)))
     if end_kind == "open":
         points = _trim_at_border(view, points)
-    return Trace(points, end_kind, branching)
+    # Entered across and ended at the first paint end: the start point and where the paint ends across.
+    crossed = match < 0.5 and end_kind == "end" and len(pieces) <= 2
+    return Trace(points, end_kind, branching, crossed)
+
+
+def _cut_by_border(view: BirdsEye, tip: np.ndarray, width_m: float) -> bool:
+    """Whether the paint ending at ``tip`` ends there because the view's border cuts a stripe (``width_m`` wide):
+    within 1.5 widths of the tip the paint meets the border along a line's width or more (a stripe the border
+    cuts at a slant narrows to the cut's acute corner like a fold's wedge; a fold's rounded tip only touches it)."""
+    if view.seen_at(tip[None, :], margin_cells=2)[0]:
+        return False
+    reach = int(math.ceil(1.5 * width_m / view.cell_m))
+    r, c = np.rint(view.to_cells(tip[None, :])[0]).astype(int)
+    r0, c0 = max(r - reach, 0), max(c - reach, 0)
+    painted = np.argwhere(view.paint[r0:r + reach + 1, c0:c + reach + 1]) + np.array([r0, c0])
+    points = view.to_floor(painted.astype(float))
+    at_border = points[~view.seen_at(points, margin_cells=1)]
+    if len(at_border) < 2:
+        return False
+    # The cut's length: the longest distance between two of its cells (a few dozen at most).
+    extent = max(float(np.max(norms(at_border - point))) for point in at_border)
+    return extent >= width_m
 
 
 FOLD_PROBE_M = (0.05, 0.6)  # a fold is judged by the paint's width this far back from where it ends
@@ -955,8 +979,21 @@ def _bridge(view: BirdsEye, graph: Graph, point: np.ndarray, direction: float, v
             first = int(np.searchsorted(owner, owner[nearest]))
             index, k = candidates[owner[nearest]], nearest - first
             return index, k, graph.chains[index].points[k][None, :]
+    if _same_blob(view, point, landing):
+        return None  # the paint it left (a stripe curving round within the fan), not a dash across a gap
     blob = _blob_along(view, landing, unit)
     return None if blob is None else (None, 0, blob)
+
+
+def _same_blob(view: BirdsEye, a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether floor points ``a`` and ``b`` lie on one connected piece of paint."""
+    count, labels = view.blobs
+    cells = np.rint(view.to_cells(np.vstack([a, b]))).astype(int)
+    rows, cols = labels.shape
+    if not ((cells >= 0).all() and (cells[:, 0] < rows).all() and (cells[:, 1] < cols).all()):
+        return False
+    first, second = labels[cells[0, 0], cells[0, 1]], labels[cells[1, 0], cells[1, 1]]
+    return bool(first > 0 and first == second)
 
 
 def _blob_along(view: BirdsEye, landing: np.ndarray, unit: np.ndarray) -> np.ndarray | None:

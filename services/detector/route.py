@@ -346,7 +346,7 @@ class RouteTracker:
                 if k > 0:
                     found.points = np.vstack([ahead_until(ahead, start), found.points])
                 if disputed is None:
-                    if not (_ends_against_memory(view, found, ahead)
+                    if not (_ends_against_memory(view, found, ahead, start)
                             and self._join(view, found, remembered)[1] == "end"):
                         return found
                     disputed = found
@@ -412,25 +412,33 @@ def _turns_back(points: np.ndarray, rest: np.ndarray) -> bool:
     return bool(np.min((rest - points[-1]) @ heading) < -FOLD_BACK_M)
 
 
-MEMORY_GOES_ON_M = 0.15  # a trace's end is disputed where the remembered path goes on this far over seen paint
+MEMORY_GOES_ON_M = 0.15  # a trace's end is disputed where the remembered path goes on this far
 
 
-def _ends_against_memory(view: BirdsEye, traced: Trace, ahead: np.ndarray) -> bool:
-    """Whether ``traced`` (floor m) ends in view (``end``) without a branching point on its way while the remembered
-    path ``ahead`` (floor m, from under the vehicle on) goes on from the trace's end over paint the camera sees for
-    MEMORY_GOES_ON_M or more (the trace then started wrong, not the memory)."""
+def _ends_against_memory(view: BirdsEye, traced: Trace, ahead: np.ndarray, start: np.ndarray) -> bool:
+    """Whether ``traced`` (floor m, started at ``start``) ends in view (``end``), without a branching point on its
+    way, where the remembered path ``ahead`` (floor m, from under the vehicle on) goes on for MEMORY_GOES_ON_M or
+    more: over paint the camera sees from the trace's end, or, for a trace that only crossed the paint at its start
+    (``crossed``: it follows no line), from the start without the camera seeing bare floor where it runs."""
     if traced.end != "end" or traced.branching or len(ahead) < 2:
         return False
-    step_m = 0.01
-    beyond = resample(cut_at(ahead, traced.points[-1]), step_m)
-    cells = np.rint(view.to_cells(beyond)).astype(int)
+    if traced.crossed and _memory_run_m(view, cut_at(ahead, start), seen_paint=False) >= MEMORY_GOES_ON_M:
+        return True
+    return _memory_run_m(view, cut_at(ahead, traced.points[-1]), seen_paint=True) >= MEMORY_GOES_ON_M
+
+
+def _memory_run_m(view: BirdsEye, points: np.ndarray, seen_paint: bool, step_m: float = 0.01) -> float:
+    """How far (m) the polyline ``points`` runs from its start before the camera sees bare floor on it (with
+    ``seen_paint``: before it leaves the paint the camera sees, its view included)."""
+    cells = np.rint(view.to_cells(resample(points, step_m))).astype(int)
     rows, cols = view.paint.shape
-    painted = 0  # the points from the trace's end on that lie on seen paint, up to the first that does not
+    run = 0  # the points from the start on that pass, up to the first that does not
     for r, c in cells:
-        if not (0 <= r < rows and 0 <= c < cols and view.seen[r, c] and _paint_near(view, r, c, radius=1)):
+        seen = 0 <= r < rows and 0 <= c < cols and bool(view.seen[r, c])
+        if (seen and not _paint_near(view, r, c, radius=1)) or (seen_paint and not seen):
             break
-        painted += 1
-    return (painted - 1) * step_m >= MEMORY_GOES_ON_M
+        run += 1
+    return max(run - 1, 0) * step_m
 
 
 def _point_along(points: np.ndarray, along: np.ndarray, station: float) -> np.ndarray:

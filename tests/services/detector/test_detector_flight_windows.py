@@ -1,0 +1,55 @@
+"""Windows of flights that went wrong, replayed through the current floor path (tests/data/detector_flights/):
+at a T under a braking vehicle and over a sharp hairpin's vertex the path goes on (never ``end``: the route's end is
+metres away), and a curve leaving the view by its side border is no fold (no path doubles back on itself)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[3]
+FLIGHTS = REPO / "tests" / "data" / "detector_flights"
+sys.path.insert(0, str(REPO / "tools"))
+
+import detector_corpus  # noqa: E402
+
+MAX_PATH_M = 2.5  # the view reaches 2 m ahead: a longer path runs over itself
+MIN_STEP_COS = 0.0  # an S-bend's path turns by far less than 90 degrees from one 5 cm step to the next
+
+
+def replay(name: str) -> list[tuple[np.ndarray, str | None, str | None]]:
+    """(path, end, branch choice) per frame of the window ``name``."""
+    with np.load(FLIGHTS / name) as data:
+        corpus = dict(data)
+    answers = detector_corpus.replay(corpus)
+    offsets = answers["path_offsets"]
+    result = []
+    for i, end in enumerate(answers["ends"]):
+        decision = answers["decisions"][i]
+        choice = None if np.isnan(decision[0]) else detector_corpus.CHOICES[int(decision[0])]
+        result.append((answers["paths"][offsets[i]:offsets[i + 1]], detector_corpus.ENDS[int(end)], choice))
+    return result
+
+
+@pytest.mark.parametrize("name", ["t-junction-3-v1-f90.npz", "hairpin-203-v1-f95.npz", "hairpin-203-v0.5-f120.npz"])
+def test_the_path_goes_on_where_the_flight_took_it_for_an_end(name: str) -> None:
+    frames = replay(name)
+    ends = [end for _, end, _ in frames]
+    assert "end" not in ends, f"frames {[i for i, end in enumerate(ends) if end == 'end']} of {len(ends)}: end"
+    assert all(len(path) >= 2 for path, _, _ in frames), "a frame without a path"
+    if name.startswith("t-junction"):
+        assert [choice for _, _, choice in frames if choice] == ["left"], "the T is decided once, left (its plan)"
+
+
+def test_a_curve_leaving_by_the_side_border_does_not_double_back() -> None:
+    for i, (path, end, _) in enumerate(replay("sbend-4-v0.5-f470.npz")):
+        steps = np.diff(path, axis=0)
+        lengths = np.linalg.norm(steps, axis=1)
+        steps, lengths = steps[lengths > 1e-6], lengths[lengths > 1e-6]
+        cos = np.einsum("ij,ij->i", steps[:-1], steps[1:]) / (lengths[:-1] * lengths[1:])
+        assert lengths.sum() <= MAX_PATH_M, f"frame {i}: a path of {lengths.sum():.2f} m"
+        assert len(cos) == 0 or cos.min() >= MIN_STEP_COS, f"frame {i}: the path turns back ({cos.min():.2f})"
+        assert end != "end", f"frame {i}: end"
