@@ -27,7 +27,7 @@ from services.navigator.settings import NavigatorSettings, Policy
 NS_PER_S = 1_000_000_000
 # A stamp this far behind the previous one means the simulator restarted: start a new flight.
 RESTART_BACKSTEP_NS = 1 * NS_PER_S
-RESUME_PATH_M = 0.3  # path policy: over the end, a path this long that does not end resumes following
+RESUME_PATH_M = 0.3  # path policy: over the end, a path that does not end and gets this far resumes following
 FLOWN_TRACK_M = 3.0  # path policy: the way just flown that is kept (odometry), to tell a way on from the way back
 FLOWN_STEP_M = 0.02
 WAY_BACK_M = 0.05  # a resume path whose points 0.3-0.8 m on lie this near the way just flown leads back along it
@@ -56,9 +56,10 @@ class Output:
     land_reason: str | None = None
 
 
-def _path_length(path: tuple[tuple[float, float], ...]) -> float:
+def _path_reach(path: tuple[tuple[float, float], ...]) -> float:
+    """How far from the vehicle (the floor frame's origin) the path gets (m)."""
     points = np.asarray(path, dtype=float)
-    return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1))) if len(points) > 1 else 0.0
+    return float(np.max(np.linalg.norm(points, axis=1))) if len(points) else 0.0
 
 
 def _distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
@@ -205,7 +206,7 @@ class Controller:
     def _path_update(self, direction: Direction, line: LineDetection | None, now_ns: int, dt_ns: int) -> Output:
         """Track the floor path of the frame's LineDetection; over the end of the route hover, search, land."""
         if self._end_active and line is not None and line.path and line.path_end != "end" \
-                and _path_length(line.path) > RESUME_PATH_M and not self._leads_back(line):
+                and _path_reach(line.path) > RESUME_PATH_M and not self._leads_back(line):
             self._end_active = False  # the line goes on after all (a gap taken for the end): follow it again
         if not self._end_active:
             self._remember_flown(line)

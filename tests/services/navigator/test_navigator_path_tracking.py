@@ -172,3 +172,22 @@ def test_path_policy_over_the_end_does_not_take_the_way_it_came_for_a_way_on() -
     on = np.array([[-d * math.cos(yaw), -d * math.sin(yaw)] for d in np.arange(0.0, 1.0, 0.05)])
     out = step(controller, 42, line(42, on, "open", velocity=(0.0, 0.0), odom=(2.0, 0.0, yaw)))
     assert out.mode is Mode.FOLLOW
+
+
+def test_path_policy_over_the_end_does_not_resume_on_a_path_folded_to_and_fro() -> None:
+    """Over the end of the route a path may fold to and fro within a few centimetres of the vehicle (the memory of
+    the way in joined to the stub it sees while turning): 0.4 m long, it leads nowhere, so the search goes on; a
+    path that gets 0.3 m away from the vehicle resumes following."""
+    controller = Controller(NavigatorSettings())
+    step(controller, 0, line(0, np.array([[0.0, 0.0], [0.02, 0.0]]), "end", velocity=(0.0, 0.0)))
+    folded = np.array([[0.0, 0.02], [0.045, 0.025], [0.06, 0.055], [0.025, 0.08], [-0.005, 0.045], [0.045, 0.045],
+                       [0.065, 0.06], [0.025, 0.08], [-0.02, 0.06], [-0.07, 0.06], [-0.08, 0.09]])
+    assert length_of(folded) > 0.3
+    out = step(controller, 1, line(1, folded, "open", velocity=(0.0, 0.0)))
+    assert out.mode is Mode.END_SEARCH
+    out = step(controller, 2, line(2, straight(0.35), "open", velocity=(0.0, 0.0)))
+    assert out.mode is Mode.FOLLOW
+
+
+def length_of(path: np.ndarray) -> float:
+    return float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
