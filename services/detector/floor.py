@@ -193,16 +193,21 @@ class BirdsEye:
         rc[:, 1] = (self.y_left_m - xy[:, 1]) / self.cell_m - 0.5
         return rc
 
-    def seen_at(self, points_xy: np.ndarray, margin_cells: int = 0) -> np.ndarray:
+    def seen_at(self, points_xy: np.ndarray, margin_cells: int | np.ndarray = 0) -> np.ndarray:
         """(N,) bool: the floor points lie in a seen cell at least ``margin_cells`` inside the view (every cell
-        within ``margin_cells`` rows and columns of it is seen)."""
+        within ``margin_cells`` rows and columns of it is seen); ``margin_cells``: one for all, or (N,) int."""
         cells = np.rint(self.to_cells(points_xy)).astype(int)
         rows, cols = self.seen.shape
         m = margin_cells
         inside = (cells[:, 0] >= m) & (cells[:, 0] < rows - m) & (cells[:, 1] >= m) & (cells[:, 1] < cols - m)
         result = np.zeros(len(cells), bool)
         r, c = cells[inside, 0], cells[inside, 1]
-        if m:
+        if np.ndim(m):
+            m = m[inside]
+            boxed = bool(m.any())
+        else:
+            boxed = m != 0
+        if boxed:
             # The (2m + 1)^2 box around each cell is all seen: its count of seen cells from the summed-area table.
             table = self._seen_sums
             count = table[r + m + 1, c + m + 1] - table[r - m, c + m + 1] - table[r + m + 1, c - m] + table[r - m, c - m]

@@ -221,11 +221,7 @@ def _cut_forks(view: BirdsEye, junction: np.ndarray, distance: np.ndarray, origi
     if len(rc) == 0:
         return cut
     margins = np.ceil(distance[rc[:, 0], rc[:, 1]]).astype(int) + CUT_FORK_SLACK_CELLS
-    points = view.to_floor((rc + origin).astype(float))
-    near_border = np.zeros(len(rc), bool)
-    for margin in np.unique(margins).tolist():
-        chosen = margins == margin
-        near_border[chosen] = ~view.seen_at(points[chosen], margin_cells=margin)
+    near_border = ~view.seen_at(view.to_floor((rc + origin).astype(float)), margin_cells=margins)
     cut[rc[near_border, 0], rc[near_border, 1]] = True
     return cut
 
@@ -235,17 +231,23 @@ def _without_cut_slivers(chains: list[Chain], view: BirdsEye, spur_m: float) -> 
     shorter than ``spur_m``, that end beside another chain (a cut fork's prong: where the fork is no node, the walk
     takes one prong on as the stripe's end and leaves the other as a chain of its own) or lie wholly within the
     border's trim (a sliver of paint whose skeleton says nothing of the line's way)."""
-    kept = []
-    for index, chain in enumerate(chains):
-        if chain.start == FREE and chain.end == FREE and chain.length_m < spur_m:
-            if not view.seen_at(chain.points, margin_cells=BORDER_TRIM_CELLS + 2).any():
-                continue
-            ends = chain.points[[0, -1]]
-            if any(float(np.min(norms(other.points - end))) <= 2.0 * view.cell_m
-                   for other_index, other in enumerate(chains) if other_index != index for end in ends):
-                continue
-        kept.append(chain)
-    return kept
+    short = [i for i, chain in enumerate(chains)
+             if chain.start == FREE and chain.end == FREE and chain.length_m < spur_m]
+    if not short:
+        return chains
+    points = np.vstack([chain.points for chain in chains])
+    owner = np.repeat(np.arange(len(chains)), [len(chain.points) for chain in chains])
+    dropped = set()
+    for i in short:
+        chain = chains[i]
+        if not view.seen_at(chain.points, margin_cells=BORDER_TRIM_CELLS + 2).any():
+            dropped.add(i)
+            continue
+        others = points[owner != i]
+        if len(others) and float(np.min(norms(np.vstack([others - chain.points[0], others - chain.points[-1]])))) \
+                <= 2.0 * view.cell_m:
+            dropped.add(i)
+    return [chain for i, chain in enumerate(chains) if i not in dropped]
 
 
 # Neighbour order for walking a chain: the four edge neighbours first, then the diagonals (a staircase would
@@ -567,13 +569,13 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
         # A free end (or a node with no way on): on to where the paint ends, then across a gap if one is there.
         end_point = tail[-1]
         painted_end = _paint_end(view, end_point, incoming, reach_m=params.spur_m)
-        if chain_now is not None and half_width > 0 and not _cut_by_border(view, painted_end, 2.0 * half_width):
+        if chain_now is not None and half_width > 0:
             # A fold: the line's two legs side by side, meeting where the paint ends (a sharp hairpin). The way on
             # is the other leg, back past the start of the stripe.
             before = np.vstack(pieces[:chain_piece]) if chain_piece > 0 else None
             fold = _fold(view, graph, chain_now, np.vstack(pieces[chain_piece:]), painted_end, half_width, before,
                          start_direction, hint)
-            if fold is not None:
+            if fold is not None and not _cut_by_border(view, painted_end, 2.0 * half_width):
                 loop, tip, normal, back_side = fold
                 # The node where the stripe began sits between the legs: the legs replace it.
                 pieces = pieces[:chain_piece - 1 if chain_piece > 0 and entry_node != FREE else chain_piece] + [loop]
@@ -620,15 +622,21 @@ def _cut_by_border(view: BirdsEye, tip: np.ndarray, width_m: float) -> bool:
         return False
     reach = int(math.ceil(1.5 * width_m / view.cell_m))
     r, c = np.rint(view.to_cells(tip[None, :])[0]).astype(int)
-    r0, c0 = max(r - reach, 0), max(c - reach, 0)
-    painted = np.argwhere(view.paint[r0:r + reach + 1, c0:c + reach + 1]) + np.array([r0, c0])
-    points = view.to_floor(painted.astype(float))
-    at_border = points[~view.seen_at(points, margin_cells=1)]
-    if len(at_border) < 2:
+    rows, cols = view.seen.shape
+    # The box around the tip with a cell more on each side, so that its seen cells next to an unseen one (or to the
+    # grid's edge) are the view's border there.
+    r0, r1, c0, c1 = r - reach - 1, r + reach + 2, c - reach - 1, c + reach + 2
+    seen = np.zeros((r1 - r0, c1 - c0), np.uint8)
+    paint = np.zeros_like(seen, dtype=bool)
+    rr0, rr1, cc0, cc1 = max(r0, 0), min(r1, rows), max(c0, 0), min(c1, cols)
+    seen[rr0 - r0:rr1 - r0, cc0 - c0:cc1 - c0] = view.seen[rr0:rr1, cc0:cc1]
+    paint[rr0 - r0:rr1 - r0, cc0 - c0:cc1 - c0] = view.paint[rr0:rr1, cc0:cc1]
+    inner = cv2.erode(seen, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    cut = np.argwhere((paint & (inner == 0))[1:-1, 1:-1])
+    if len(cut) < 2:
         return False
-    # The cut's length: the longest distance between two of its cells (a few dozen at most).
-    extent = max(float(np.max(norms(at_border - point))) for point in at_border)
-    return extent >= width_m
+    # The cut's length: the diagonal of the box its cells span (they lie along the border).
+    return float(np.linalg.norm(cut.max(axis=0) - cut.min(axis=0))) * view.cell_m >= width_m
 
 
 FOLD_PROBE_M = (0.05, 0.6)  # a fold is judged by the paint's width this far back from where it ends
