@@ -97,3 +97,21 @@ def test_rays_above_the_horizon_miss_the_floor() -> None:
     camera = floor.CameraModel(320, 240, 70.0, 10.0, (0.0, 0.0, -0.05))  # nearly level: the top rows see the sky
     points = floor.pixels_to_floor(camera, floor.CapturePose(1.0), np.array([[160.0, 0.0], [160.0, 239.0]]))
     assert np.isnan(points[0]).all() and not np.isnan(points[1]).any()
+
+
+def test_seen_at_with_a_margin_per_point_is_seen_at_with_each_margin() -> None:
+    """seen_at's margins given per point answer as one call per margin; a margin is a box of cells all seen."""
+    rng = np.random.default_rng(7)
+    seen = np.zeros((60, 80), bool)
+    seen[5:50, 10:70] = True
+    seen[20:30, 30:40] = False  # a hole
+    view = floor.BirdsEye(seen.copy(), seen, 0.6, 0.8, 0.01)
+    points = view.to_floor(rng.uniform(-2, 82, size=(400, 2)))
+    margins = rng.integers(0, 7, size=400)
+    each = np.array([view.seen_at(p[None, :], margin_cells=int(m))[0] for p, m in zip(points, margins)])
+    assert np.array_equal(view.seen_at(points, margin_cells=margins), each)
+    cells = np.rint(view.to_cells(points)).astype(int)
+    for (r, c), m, answer in zip(cells, margins, each):
+        box = seen[max(r - m, 0):r + m + 1, max(c - m, 0):c + m + 1]
+        inside = m <= r < seen.shape[0] - m and m <= c < seen.shape[1] - m
+        assert answer == (inside and bool(box.all())), f"cell {(r, c)}, margin {m}"
