@@ -6,9 +6,10 @@ x forward, y left, origin under the body centre), why it stops, and the branchin
 
 1. Skeleton (scikit-image's ``skeletonize``) of the paint after a one-cell closing, so that a stripe becomes its
    centreline whatever its width.
-2. Graph: skeleton pixels with three or more neighbours are junction pixels; those within ``cluster_m`` of each
-   other form one node (an X crossing's skeleton has two junctions close together: one branching point). The rest
-   splits into chains, each an ordered list of pixels whose two ends touch a node or end freely.
+2. Graph: skeleton pixels with three or more neighbours are junction pixels (but for the fork a stripe cut by the
+   view's border ends in); those within ``cluster_m`` of each other form one node (an X crossing's skeleton has
+   two junctions close together: one branching point). The rest splits into chains, each an ordered list of
+   pixels whose two ends touch a node or end freely.
 3. Spurs: a chain that ends freely and is shorter than ``spur_m`` is dropped (the fork a square end or a sharp
    corner leaves in a skeleton); a node left with two chains is a mere joint.
 4. Trace: from the chain point nearest the start point, along the start direction, chain after chain: a joint is
@@ -140,11 +141,14 @@ Choose = Callable[[BranchingPoint], "int | None"]  # index of the branch to take
 @dataclass(eq=False)
 class Trace:
     """points (N, 2) floor m, ordered from the start forward; end: open, end or junction; branching: the points the
-    trace went through (with the index of the branch taken) or stopped at (index None, the last one)."""
+    trace went through (with the index of the branch taken) or stopped at (index None, the last one); crossed: it
+    followed no chain, only crossed the paint at its start (the chain there runs across the start direction) to
+    where it ends (``end``)."""
 
     points: np.ndarray
     end: str
     branching: list[tuple[BranchingPoint, int | None]] = field(default_factory=list)
+    crossed: bool = False
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -185,7 +189,9 @@ def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None =
     skel = skeleton(paint)
     skel_u8 = skel.astype(np.uint8)
     neighbours = cv2.filter2D(skel_u8, -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT) - skel_u8
+    distance = cv2.distanceTransform(paint.astype(np.uint8), cv2.DIST_L2, 3)
     junction = skel & (neighbours >= 3)
+    junction &= ~_cut_forks(view, junction, distance, origin)
     if junction.any():
         disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
         node_area = cv2.dilate(junction.astype(np.uint8), disk) > 0
@@ -204,9 +210,9 @@ def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None =
     chains = [chain for chain in _chains(rest, node_ids, view, origin) if len(chain.points) >= 2]
     # The line's width: twice the median distance from the skeleton to the paint's edge. A sharp corner's skeleton
     # has a spur into the corner up to about twice the width long (a hairpin of 150 degrees: 1.6 widths).
-    distance = cv2.distanceTransform(paint.astype(np.uint8), cv2.DIST_L2, 3)
     width_m = 2.0 * float(np.median(distance[skel])) * view.cell_m if skel.any() else 0.0
     spur_m = max(params.spur_m, SPUR_WIDTHS * width_m)
+    chains = _without_cut_slivers(chains, view, spur_m)
     # Where two legs of the line lie side by side (a sharp hairpin's vertex) the paint is wider than the line: the
     # line's own width is the lower quartile of the skeleton's distance to the edge, off the view's border (which cuts).
     inner = skel & view.seen_at_cells(BORDER_TRIM_CELLS)[row0:row1, col0:col1]
@@ -214,6 +220,49 @@ def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None =
     fold_half_width = 0.5 * (line_width_m if line_width_m else stripe_m)
     graph = _prune(chains, nodes, params, view, spur_m, fold_half_width)
     return Graph(graph.chains, graph.nodes, graph.node_chains, stripe_m)
+
+
+CUT_FORK_SLACK_CELLS = 2  # a skeleton fork this much nearer the view's border than the paint's edge (or less) is a cut's
+
+
+def _cut_forks(view: BirdsEye, junction: np.ndarray, distance: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """(R, C) bool, of a window of the grid whose first cell is the grid's cell ``origin``: the junction pixels
+    where the skeleton forks only because the view's border cuts the paint. A stripe cut square by the border ends
+    in a fork half its width in, as near the border as the paint's sides (``distance``: each cell's distance to the
+    paint's edge, cells); a fork that is a node there makes the stripe a branching point's short branch, or, where
+    its node takes in what is left of the stripe, loses the stripe (a T's stem under a vehicle braking over it)."""
+    cut = np.zeros_like(junction)
+    rc = np.argwhere(junction)
+    if len(rc) == 0:
+        return cut
+    margins = np.ceil(distance[rc[:, 0], rc[:, 1]]).astype(int) + CUT_FORK_SLACK_CELLS
+    near_border = ~view.seen_at(view.to_floor((rc + origin).astype(float)), margin_cells=margins)
+    cut[rc[near_border, 0], rc[near_border, 1]] = True
+    return cut
+
+
+def _without_cut_slivers(chains: list[Chain], view: BirdsEye, spur_m: float) -> list[Chain]:
+    """The chains without what the view's border leaves of a stripe it cuts: chains ending freely at both ends,
+    shorter than ``spur_m``, that end beside another chain (a cut fork's prong: where the fork is no node, the walk
+    takes one prong on as the stripe's end and leaves the other as a chain of its own) or lie wholly within the
+    border's trim (a sliver of paint whose skeleton says nothing of the line's way)."""
+    short = [i for i, chain in enumerate(chains)
+             if chain.start == FREE and chain.end == FREE and chain.length_m < spur_m]
+    if not short:
+        return chains
+    points = np.vstack([chain.points for chain in chains])
+    owner = np.repeat(np.arange(len(chains)), [len(chain.points) for chain in chains])
+    dropped = set()
+    for i in short:
+        chain = chains[i]
+        if not view.seen_at(chain.points, margin_cells=BORDER_TRIM_CELLS + 2).any():
+            dropped.add(i)
+            continue
+        others = points[owner != i]
+        if len(others) and float(np.min(norms(np.vstack([others - chain.points[0], others - chain.points[-1]])))) \
+                <= 2.0 * view.cell_m:
+            dropped.add(i)
+    return [chain for i, chain in enumerate(chains) if i not in dropped]
 
 
 # Neighbour order for walking a chain: the four edge neighbours first, then the diagonals (a staircase would
@@ -541,7 +590,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
             before = np.vstack(pieces[:chain_piece]) if chain_piece > 0 else None
             fold = _fold(view, graph, chain_now, np.vstack(pieces[chain_piece:]), painted_end, half_width, before,
                          start_direction, hint)
-            if fold is not None:
+            if fold is not None and not _cut_by_border(view, painted_end, 2.0 * half_width):
                 loop, tip, normal, back_side = fold
                 # The node where the stripe began sits between the legs: the legs replace it.
                 pieces = pieces[:chain_piece - 1 if chain_piece > 0 and entry_node != FREE else chain_piece] + [loop]
@@ -575,7 +624,34 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
     points = unfold(_dedupe(np.vstack(pieces)))
     if end_kind == "open":
         points = _trim_at_border(view, points)
-    return Trace(points, end_kind, branching)
+    # Entered across and ended at the first paint end: the start point and where the paint ends across.
+    crossed = match < 0.5 and end_kind == "end" and len(pieces) <= 2
+    return Trace(points, end_kind, branching, crossed)
+
+
+def _cut_by_border(view: BirdsEye, tip: np.ndarray, width_m: float) -> bool:
+    """Whether the paint ending at ``tip`` ends there because the view's border cuts a stripe (``width_m`` wide):
+    within 1.5 widths of the tip the paint meets the border along a line's width or more (a stripe the border
+    cuts at a slant narrows to the cut's acute corner like a fold's wedge; a fold's rounded tip only touches it)."""
+    if view.seen_at(tip[None, :], margin_cells=2)[0]:
+        return False
+    reach = int(math.ceil(1.5 * width_m / view.cell_m))
+    r, c = np.rint(view.to_cells(tip[None, :])[0]).astype(int)
+    rows, cols = view.seen.shape
+    # The box around the tip with a cell more on each side, so that its seen cells next to an unseen one (or to the
+    # grid's edge) are the view's border there.
+    r0, r1, c0, c1 = r - reach - 1, r + reach + 2, c - reach - 1, c + reach + 2
+    seen = np.zeros((r1 - r0, c1 - c0), np.uint8)
+    paint = np.zeros_like(seen, dtype=bool)
+    rr0, rr1, cc0, cc1 = max(r0, 0), min(r1, rows), max(c0, 0), min(c1, cols)
+    seen[rr0 - r0:rr1 - r0, cc0 - c0:cc1 - c0] = view.seen[rr0:rr1, cc0:cc1]
+    paint[rr0 - r0:rr1 - r0, cc0 - c0:cc1 - c0] = view.paint[rr0:rr1, cc0:cc1]
+    inner = cv2.erode(seen, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    cut = np.argwhere((paint & (inner == 0))[1:-1, 1:-1])
+    if len(cut) < 2:
+        return False
+    # The cut's length: the diagonal of the box its cells span (they lie along the border).
+    return float(np.linalg.norm(cut.max(axis=0) - cut.min(axis=0))) * view.cell_m >= width_m
 
 
 FOLD_PROBE_M = (0.05, 0.6)  # a fold is judged by the paint's width this far back from where it ends
@@ -926,8 +1002,21 @@ def _bridge(view: BirdsEye, graph: Graph, point: np.ndarray, direction: float, v
             first = int(np.searchsorted(owner, owner[nearest]))
             index, k = candidates[owner[nearest]], nearest - first
             return index, k, graph.chains[index].points[k][None, :]
+    if _same_blob(view, point, landing):
+        return None  # the paint it left (a stripe curving round within the fan), not a dash across a gap
     blob = _blob_along(view, landing, unit)
     return None if blob is None else (None, 0, blob)
+
+
+def _same_blob(view: BirdsEye, a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether floor points ``a`` and ``b`` lie on one connected piece of paint."""
+    count, labels = view.blobs
+    cells = np.rint(view.to_cells(np.vstack([a, b]))).astype(int)
+    rows, cols = labels.shape
+    if not ((cells >= 0).all() and (cells[:, 0] < rows).all() and (cells[:, 1] < cols).all()):
+        return False
+    first, second = labels[cells[0, 0], cells[0, 1]], labels[cells[1, 0], cells[1, 1]]
+    return bool(first > 0 and first == second)
 
 
 def _blob_along(view: BirdsEye, landing: np.ndarray, unit: np.ndarray) -> np.ndarray | None:

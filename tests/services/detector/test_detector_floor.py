@@ -113,3 +113,21 @@ def test_largest_paint_distance_around_each_cell_is_the_3x3_maximum() -> None:
             for c in range(cols + 2):
                 expected[r, c] = distance[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2].max()
         assert np.array_equal(view.paint_distance_max3_m, expected)
+
+
+def test_seen_at_with_a_margin_per_point_is_seen_at_with_each_margin() -> None:
+    """seen_at's margins given per point answer as one call per margin; a margin is a box of cells all seen."""
+    rng = np.random.default_rng(7)
+    seen = np.zeros((60, 80), bool)
+    seen[5:50, 10:70] = True
+    seen[20:30, 30:40] = False  # a hole
+    view = floor.BirdsEye(seen.copy(), seen, 0.6, 0.8, 0.01)
+    points = view.to_floor(rng.uniform(-2, 82, size=(400, 2)))
+    margins = rng.integers(0, 7, size=400)
+    each = np.array([view.seen_at(p[None, :], margin_cells=int(m))[0] for p, m in zip(points, margins)])
+    assert np.array_equal(view.seen_at(points, margin_cells=margins), each)
+    cells = np.rint(view.to_cells(points)).astype(int)
+    for (r, c), m, answer in zip(cells, margins, each):
+        box = seen[max(r - m, 0):r + m + 1, max(c - m, 0):c + m + 1]
+        inside = m <= r < seen.shape[0] - m and m <= c < seen.shape[1] - m
+        assert answer == (inside and bool(box.all())), f"cell {(r, c)}, margin {m}"
