@@ -27,7 +27,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from common.messages import CameraImage, Direction  # noqa: E402
-from common.track import RouteFollower, load_track  # noqa: E402
+from common.track import RouteFollower, TrackError, load_track  # noqa: E402
 from services.camera_sim.settings import SimSettings  # noqa: E402
 from services.camera_sim.sim import FlightPhase, Simulation, VelocitySetpoint  # noqa: E402
 from services.detector.pipeline import Capture, LineDetector  # noqa: E402
@@ -131,6 +131,16 @@ def main() -> int:
     for name in args.tracks:
         path = Path(name)
         tracks += sorted(str(p) for p in path.glob("*.json")) if path.is_dir() else [name]
+    # A folder may hold other JSON (an earlier --json result): say which files are not tracks, fly the rest.
+    for name in list(tracks):
+        try:
+            load_track(name)
+        except TrackError as exc:
+            print(f"skipped: {exc}", file=sys.stderr)
+            tracks.remove(name)
+    if not tracks:
+        print("closed_loop: no track to fly", file=sys.stderr)
+        return 2
     results = []
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         futures = [pool.submit(fly, t, args.speed, args.policy, args.max_speed_mps, args.max_sim_s, det, nav,
