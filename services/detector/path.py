@@ -10,12 +10,20 @@ x forward, y left, origin under the body centre), why it stops, and the branchin
    other form one node (an X crossing's skeleton has two junctions close together: one branching point). The rest
    splits into chains, each an ordered list of pixels whose two ends touch a node or end freely.
 3. Spurs: a chain that ends freely and is shorter than ``spur_m`` is dropped (the fork a square end or a sharp
-   corner leaves in a skeleton); a node left with two chains is a mere joint.
-4. Trace: from the chain point nearest the start point, along the start direction, chain after chain: a joint is
+   corner leaves in a skeleton), unless it is a fold (a sharp hairpin's vertex) or a stripe of the line's width up
+   to a gap (an arm of a dashed junction); a node left with two chains is a mere joint.
+4. Gaps: from each chain's end (or through the node it ends at) the paint straight ahead across a gap of up to
+   ``gap_m``, if it is another piece, is joined to its skeleton by a chain of its own, at a node, at a chain's end
+   or at a point of a chain, which becomes a node. A dashed line is so one strand, and a dashed junction, whose
+   dashes' gaps cut it apart (a stem that stops short of its bar, a branch that meets the route in a gap of it, a
+   crossing's arms that end a few centimetres past it), is a branching point again.
+5. Trace: from the chain point nearest the start point, along the start direction, chain after chain: a joint is
    passed through; at a branching point (three or more chains) the ``choose`` callback picks one or says "not yet"
-   (the trace stops there: ``junction``); a free end is extended to where the paint ends, then joined across a gap
-   of up to ``gap_m`` to another free end straight ahead (dashes, a stop bar across the line), else the trace stops:
-   ``end`` if the floor beyond is in view, ``open`` if it is not.
+   (the trace stops there: ``junction``; also while, at a dashed junction with no way straight on, a way straight on
+   across a gap may lie beyond the view); a free end is extended to where the paint ends, then joined across a gap
+   of up to ``gap_m`` to the paint straight ahead (dashes whose ends the joins missed, a stop bar across the line;
+   onto a stripe running across, its sides are the ways on), else the trace stops: ``end`` if the floor beyond is
+   in view, ``open`` if it is not.
 
 Everything here is pure numpy/OpenCV/scikit-image; the branch choice and the memory of earlier frames live in
 ``route.py``.
@@ -112,6 +120,7 @@ class Graph:
     nodes: np.ndarray
     node_chains: list[list[tuple[int, bool]]]  # per node: (chain index, True if the chain's start is at the node)
     line_width_m: float = 0.0  # the paint's width where it is one stripe (a low quantile over the skeleton)
+    gaps: frozenset[int] = frozenset()  # the chains that join the paint across a gap (``_join_gaps``)
 
 
 @dataclass(frozen=True)
@@ -213,7 +222,8 @@ def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None =
     stripe_m = 2.0 * lower_quartile(distance[inner]) * view.cell_m if inner.any() else width_m
     fold_half_width = 0.5 * (line_width_m if line_width_m else stripe_m)
     graph = _prune(chains, nodes, params, view, spur_m, fold_half_width)
-    return Graph(graph.chains, graph.nodes, graph.node_chains, stripe_m)
+    graph = _join_gaps(view, graph, params, _stub_reach_m(params, fold_half_width), fold_half_width)
+    return Graph(graph.chains, graph.nodes, graph.node_chains, stripe_m, graph.gaps)
 
 
 # Neighbour order for walking a chain: the four edge neighbours first, then the diagonals (a staircase would
@@ -331,8 +341,9 @@ def _prune(chains: list[Chain], nodes: np.ndarray, params: PathParams, view: Bir
                 and len(chain.points) >= 3:
             points = chain.points if chain.end == FREE else chain.points[::-1]
             tip = _paint_end(view, points[-1], _heading(points, at_end=True, reach_m=0.1), reach_m=params.spur_m)
-            if _wedge(view, points, tip, fold_half_width) is not None:
-                leaving.add(id(chain))  # kept: a fold, not a spur
+            if _wedge(view, points, tip, fold_half_width) is not None \
+                    or _is_stripe_stub(view, points, tip, fold_half_width, params):
+                leaving.add(id(chain))  # kept: a fold, or a junction's arm up to a gap (a dashed junction), not a spur
     while True:
         degree = np.zeros(len(nodes), int)
         for chain in chains:
@@ -355,6 +366,377 @@ def _prune(chains: list[Chain], nodes: np.ndarray, params: PathParams, view: Bir
         if chain.end != FREE and (chain.end != chain.start or len(chain.points) > 2):
             node_chains[chain.end].append((index, False))
     return Graph(chains, nodes, node_chains)
+
+
+STUB_WIDTH = (0.75, 1.3)  # a short chain with the paint this many half-widths wide to its end is a piece of stripe
+
+
+def _is_stripe_stub(view: BirdsEye, points: np.ndarray, tip: np.ndarray, half_width: float,
+                    params: PathParams) -> bool:
+    """Whether a short chain ending freely (``points`` toward its free end, the paint ending at ``tip``) is an arm
+    of a dashed junction cut short by a gap: the paint the line's width all along it to its end, and beyond the
+    end, across a gap, other paint or the edge of the view. Not a spur (a square end's fork, a sharp corner's: the
+    paint narrows to the corner it runs into) nor a fold (wider than the line: two legs side by side)."""
+    radius = _radius_along(view, points)
+    if not np.all((radius >= STUB_WIDTH[0] * half_width) & (radius <= STUB_WIDTH[1] * half_width)):
+        return False
+    heading = _heading(points, at_end=True, reach_m=GAP_HEADING_M)
+    if _runs_out_of_view(view, tip, heading, params.gap_m):
+        return True
+    landing = _landing(view, tip, heading, params)
+    return landing is not None and _piece_label(view, landing) not in (0, _piece_label(view, points[-1]))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Gaps
+
+
+GAP_HEADING_M = 0.1  # the direction a gap is looked across in: the chain's over its last this many metres
+
+
+@dataclass(frozen=True)
+class _GapJoin:
+    """A gap to join: from the end of chain ``chain`` (its start if ``at_start``) to ``target``: ("node", node),
+    ("end", chain, at_start) or ("point", chain, point index)."""
+
+    chain: int
+    at_start: bool
+    target: tuple
+    pieces: frozenset  # the labels of the two pieces of paint it joins
+    length_m: float  # from the chain's end to the target
+
+
+def _join_gaps(view: BirdsEye, graph: Graph, params: PathParams, reach_m: float, half_width: float) -> Graph:
+    """The graph joined across the gaps in the paint (dashes; a stop bar painted over the line; a dashed junction,
+    whose stem may stop short of the bar or meet it only at a dash's corner): from each end of a chain that ends in
+    the paint, or through the node it ends at (not at a fold's vertex), the paint nearest ahead across a gap (where
+    ``_bridge`` looks), if it is another piece of paint, is joined by a straight chain to the skeleton there (within
+    ``reach_m``: a pruned spur and the paint beyond its end): to a node or to a chain's end nearby, else to a point
+    of a chain, which becomes a node. So a junction that the dashes' gaps cut apart is one node again, with a way
+    to each piece of paint around it."""
+    chains = graph.chains
+    if not chains or _pieces(view).max() <= 1:
+        return graph  # one piece of paint: no gap in it
+    sources = []  # (chain, at_start, its points toward that end, where it ends: the chain's end or the node)
+    for index, chain in enumerate(chains):
+        if len(chain.points) < 3 or chain.length_m < max(2.0 * half_width, 3.0 * view.cell_m):
+            continue  # a fragment (a square end's fork, a stripe cut by the border): its direction says nothing
+        for at_start in (True, False):
+            points = chain.points[::-1] if at_start else chain.points
+            node = chain.start if at_start else chain.end
+            sources.append((index, at_start, points, points[-1] if node == FREE else graph.nodes[node]))
+    if not sources:
+        return graph
+    headings = np.array([_heading(points, at_end=True, reach_m=GAP_HEADING_M) for _, _, points, _ in sources])
+    tips = _paint_ends(view, np.array([end for *_, end in sources]), headings, params.spur_m)
+    landings = _landings(view, tips, headings, params)
+    chain_label, node_label = _skeleton_labels(view, graph)
+    landed = np.flatnonzero(~np.isnan(landings[:, 0]))
+    landed_on = _piece_labels(view, landings[landed])
+    across = [int(i) for i, label in zip(landed, landed_on)
+              if label not in (0, chain_label[sources[i][0]])]  # else the same piece of paint: no gap there
+    # Where the border cuts a stripe its skeleton bends: no direction to look in.
+    backs = [_last_stretch(sources[i][2], GAP_HEADING_M) for i in across]
+    inside = view.seen_at(np.vstack(backs), margin_cells=BORDER_TRIM_CELLS) if backs else np.zeros(0, bool)
+    bounds = np.cumsum([0] + [len(back) for back in backs])
+    across = [i for i, a, b in zip(across, bounds[:-1], bounds[1:]) if inside[a:b].all()]
+    # A fold's vertex (a free end; the trace goes round it, not across) has paint wider than the line within
+    # FOLD_PROBE_M of it: the ends with none there are not folds (one look at all of them; _wedge for the others).
+    stretches = [_last_stretch(sources[i][2], FOLD_PROBE_M[1]) for i in across]
+    widest = np.maximum.reduceat(_radius_along(view, np.vstack(stretches)), np.cumsum([0] + [len(x) for x in stretches])[:-1]) \
+        if stretches else np.zeros(0)
+    skeleton = _SkeletonPoints(graph, chain_label, node_label)
+    joins: list[_GapJoin] = []
+    for i, wide in zip(across, widest):
+        index, at_start, points, end = sources[i]
+        may_fold = wide - half_width >= max(FOLD_EXCESS * half_width, FOLD_EXCESS_MIN_M)
+        join = _gap_join(view, graph, params, index, at_start, points, end, float(headings[i]), tips[i],
+                         landings[i], reach_m, half_width, skeleton, may_fold)
+        if join is not None:
+            joins.append(join)
+    # Two pieces of paint are joined once (both ends of a gap reach across it): by the shortest join.
+    shortest: dict[frozenset, _GapJoin] = {}
+    for join in joins:
+        if join.pieces not in shortest or join.length_m < shortest[join.pieces].length_m:
+            shortest[join.pieces] = join
+    joins = [join for join in joins if shortest[join.pieces] is join]
+    return _with_joins(view, graph, joins, params.cluster_m) if joins else graph
+
+
+@functools.lru_cache(maxsize=2)
+def _pieces(view: BirdsEye) -> np.ndarray:
+    """(R, C) int32: the labels of the pieces of paint the skeleton sees (after its one-cell closing, which joins
+    pieces a cell apart; 0 = no paint)."""
+    closed = cv2.morphologyEx(view.paint.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    return cv2.connectedComponents(closed, connectivity=8)[1]
+
+
+def _skeleton_labels(view: BirdsEye, graph: Graph) -> tuple[list[int], list[int]]:
+    """The piece of paint (``_pieces``' label) each chain and each node lies in."""
+    middles = np.array([chain.points[len(chain.points) // 2] for chain in graph.chains]).reshape(-1, 2)
+    chain_label = _piece_labels(view, middles).tolist()
+    node_label = [max([chain_label[c] for c, _ in at_node], default=0) for at_node in graph.node_chains]
+    return chain_label, node_label
+
+
+def _piece_label(view: BirdsEye, point: np.ndarray) -> int:
+    """The label of the piece of paint at ``point`` (``_piece_labels`` of one point)."""
+    return int(_piece_labels(view, point[None, :])[0])
+
+
+def _piece_labels(view: BirdsEye, points: np.ndarray) -> np.ndarray:
+    """(N,) the label of the piece of paint (``_pieces``) at each of the (N, 2) points, or at the first of its four
+    neighbour cells that has one (a smoothed skeleton point may lie a cell off the paint); 0 for none."""
+    labels = _pieces(view)
+    cells = np.rint(view.to_cells(points)).astype(int)
+    rows, cols = labels.shape
+    result = np.zeros(len(points), np.int64)
+    for dr, dc in ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1)):
+        r, c = cells[:, 0] + dr, cells[:, 1] + dc
+        ok = (result == 0) & (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
+        result[ok] = labels[r[ok], c[ok]]
+    return result
+
+
+def _gap_join(view: BirdsEye, graph: Graph, params: PathParams, index: int, at_start: bool, points: np.ndarray,
+              end: np.ndarray, heading: float, tip: np.ndarray, landing: np.ndarray, reach_m: float,
+              half_width: float, skeleton: _SkeletonPoints, may_fold: bool = True) -> _GapJoin | None:
+    """The join across the gap ahead of one end of chain ``index`` (``points`` toward that end, which is at ``end``,
+    looking along ``heading`` from where the paint ends, ``tip``, onto another piece of paint at ``landing``), or
+    None (a fold: unless not ``may_fold``, no skeleton near where it lands)."""
+    chain = graph.chains[index]
+    node = chain.start if at_start else chain.end
+    if node == FREE and may_fold and half_width > 0 and _wedge(view, points, tip, half_width) is not None:
+        return None  # a sharp hairpin's vertex: the trace goes round it, not across
+    label = _piece_label(view, landing)
+    best = skeleton.near(landing, reach_m, label, tip, heading, half_width)
+    if best is None:
+        return None
+    if best[0] == "point":
+        best = _near_end(graph, best[1], best[2], params.cluster_m, _spur_m(params, half_width), end,
+                         skeleton.node_label, label)
+    if best[0] == "node" and best[1] == node:
+        return None
+    target = graph.nodes[best[1]] if best[0] == "node" else graph.chains[best[1]].points[
+        best[2] if best[0] == "point" else (0 if best[2] else -1)]
+    return _GapJoin(index, at_start, best, frozenset((skeleton.chain_label[index], label)),
+                    float(np.linalg.norm(target - end)))
+
+
+def _last_stretch(points: np.ndarray, length_m: float) -> np.ndarray:
+    """The points of a polyline within ``length_m`` (along it) of its last point."""
+    back = points[::-1]
+    along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(back)))])
+    return back[along <= length_m]
+
+
+def _sides_across(view: BirdsEye, graph: Graph, c: int, k: int, incoming: float, params: PathParams,
+                  half_width: float) -> list[tuple[np.ndarray, int, Branch]]:
+    """The ways along chain ``c`` either side of its point ``k`` (a stripe across the way ``incoming`` (rad) came):
+    (points from there on, the node or FREE at that end, the branch), without a side that ends freely within the
+    line's width (a stripe's overhang beyond a corner, not a way)."""
+    chain = graph.chains[c]
+    sides = []
+    for points, end in ((chain.points[k:], chain.end), (chain.points[:k + 1][::-1], chain.start)):
+        length = _length(points)
+        if len(points) < 2 or (end == FREE and length < 2.0 * half_width):
+            continue
+        steps = norms(step_vectors(points))
+        far = min(int(np.searchsorted(np.cumsum(steps), params.branch_probe_m)) + 1, len(points) - 1)
+        direction = math.atan2(*(points[far] - points[0])[::-1])
+        out_of_view = end == FREE and _runs_out_of_view(view, points[-1], _heading(points, True, 0.1), 0.05)
+        sides.append((points, end, Branch(direction, _wrap(direction - incoming), length, out_of_view)))
+    return sides
+
+
+def _straight_on_unseen(view: BirdsEye, graph: Graph, node: int, point: BranchingPoint, params: PathParams) -> bool:
+    """Whether at a dashed junction (a way out of ``node`` crosses a gap) with no way straight on, the line may yet
+    go straight on across a gap the camera does not see: the floor there is not all in view. Then it is not
+    decided yet (an X crossing of dashed lines whose dash beyond is still out of view looks like a T)."""
+    if not any(c in graph.gaps for c, _ in graph.node_chains[node]):
+        return False
+    return _straight_on_unseen_at(view, point, params)
+
+
+def _straight_on_unseen_at(view: BirdsEye, point: BranchingPoint, params: PathParams) -> bool:
+    """``_straight_on_unseen`` at a branching point across a gap."""
+    if any(abs(branch.angle_rad) <= math.radians(BRIDGE_FAN_DEG) for branch in point.branches):
+        return False
+    tip = _paint_end(view, point.position, point.incoming_rad, reach_m=params.spur_m)
+    return _runs_out_of_view(view, tip, point.incoming_rad, params.gap_m)
+
+
+def _skeleton_across(view: BirdsEye, graph: Graph, point: np.ndarray, direction: float, visited: set[int],
+                     params: PathParams, half_width: float) -> tuple | None:
+    """Across a gap ahead of ``point`` onto paint with no chain where it begins: the skeleton of that paint further in
+    (``_SkeletonPoints.near``, as a join's target: a node with a way not yet taken, or a point of a chain not yet
+    walked), or None."""
+    landing = _landing(view, point, direction, params)
+    if landing is None or half_width <= 0:
+        return None
+    label = _piece_label(view, landing)
+    if label == 0:
+        return None
+    chain_label, node_label = _skeleton_labels(view, graph)
+    chain_label = [0 if index in visited else value for index, value in enumerate(chain_label)]
+    node_label = [value if any(c not in visited for c, _ in at_node) else 0
+                  for value, at_node in zip(node_label, graph.node_chains)]
+    best = _SkeletonPoints(graph, chain_label, node_label).near(landing, _stub_reach_m(params, half_width), label,
+                                                                point, direction, half_width)
+    if best is not None and best[0] == "point":
+        best = _near_end(graph, best[1], best[2], params.cluster_m, _spur_m(params, half_width), point,
+                         node_label, label)
+        if best[0] == "end":
+            best = ("point", best[1], 0 if best[2] else len(graph.chains[best[1]].points) - 1)
+    return best
+
+
+def _spur_m(params: PathParams, half_width: float) -> float:
+    """The longest spur (build_graph's, for a line ``half_width`` wide)."""
+    return max(params.spur_m, SPUR_WIDTHS * 2.0 * half_width)
+
+
+def _stub_reach_m(params: PathParams, half_width: float) -> float:
+    """How far in from where a piece of paint begins its skeleton may start: a spur pruned there and the paint
+    beyond its end."""
+    return _spur_m(params, half_width) + 2.0 * half_width
+
+
+class _SkeletonPoints:
+    """A graph's chain points and nodes in one array, with the piece of paint each lies in, to look up where a way
+    across a gap meets the skeleton (``near``)."""
+
+    def __init__(self, graph: Graph, chain_label: list[int], node_label: list[int]) -> None:
+        self.chain_label, self.node_label = chain_label, node_label
+        counts = [len(chain.points) for chain in graph.chains]
+        self.points = np.vstack([chain.points for chain in graph.chains] + [graph.nodes.reshape(-1, 2)])
+        # Per row: the chain and its point index (node rows: -1 and the node), and its piece of paint.
+        self.chain = np.concatenate([np.repeat(np.arange(len(counts)), counts), np.full(len(graph.nodes), -1)])
+        self.index = np.concatenate([np.arange(count) for count in counts] + [np.arange(len(graph.nodes))]) \
+            if counts else np.arange(len(graph.nodes))
+        self.label = np.concatenate([np.repeat(np.array(chain_label, int), counts), np.array(node_label, int)]) \
+            if counts else np.array(node_label, int)
+
+    def near(self, landing: np.ndarray, reach_m: float, label: int, origin: np.ndarray, direction: float,
+             half_width: float) -> tuple | None:
+        """Where a way from ``origin`` along ``direction`` (rad) across a gap, landing on the piece of paint
+        ``label`` at ``landing``, meets that paint's skeleton (within ``reach_m`` of the landing): of the points about
+        as near the landing as the nearest (within ``half_width`` more), the one nearest the way, and early along it
+        (a way's direction is good to a few degrees: its offset from the way, to some WAY_SLANT of the distance along
+        it, is noise); so a stem's way meets its bar where it crosses the bar's centreline, not at the bar's nearest
+        corner, and a way that runs on along the paint meets it at its end. Else the point nearest the landing.
+        ("node", node) or ("point", chain, point index); a node before a chain's point as near."""
+        gaps = norms(self.points - landing)
+        rows = np.flatnonzero((self.label == label) & (gaps <= reach_m))
+        if not len(rows):
+            return None
+        unit = np.array([math.cos(direction), math.sin(direction)])
+        offsets = self.points[rows] - origin
+        along = offsets @ unit
+        across = np.abs(offsets @ np.array([-unit[1], unit[0]]))
+        gaps = gaps[rows]
+        on_way = (across <= half_width) & (along >= 0.0) & (gaps <= gaps.min() + half_width)
+        cost = np.where(on_way, across + WAY_SLANT * along, np.inf) if on_way.any() else gaps
+        # Nodes first among equals: a node and a chain's point beside it are one place, and the node is the junction.
+        row = rows[int(np.lexsort((self.chain[rows] >= 0, np.round(cost / 0.002)))[0])]
+        return ("node", int(self.index[row])) if self.chain[row] < 0 else ("point", int(self.chain[row]),
+                                                                             int(self.index[row]))
+
+
+WAY_SLANT = 0.3  # _SkeletonPoints.near: offsets from a way across a gap up to this slope (17 degrees) may be its error
+
+
+def _near_end(graph: Graph, index: int, k: int, within_m: float, free_within_m: float, source: np.ndarray,
+              node_label: list[int], label: int) -> tuple:
+    """Point ``k`` of chain ``index`` as the target of a join from ``source``: a node of the same paint (``label``)
+    within ``within_m`` of it (a junction's node, a few centimetres from where its chains begin), else the chain's
+    end when that is within ``within_m`` along it (``free_within_m`` for a free end nearer the source: what the
+    join would leave behind it is a dash's end bent by the skeleton, not a way), else the point itself."""
+    chain = graph.chains[index]
+    point = chain.points[k]
+    near = [(float(np.linalg.norm(position - point)), node) for node, position in enumerate(graph.nodes)
+            if node_label[node] == label and graph.node_chains[node]]
+    if near and min(near)[0] <= within_m:
+        return ("node", min(near)[1])
+    along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(chain.points)))])
+    to_source = float(np.linalg.norm(point - source))
+    for at_start, left in sorted(((True, along[k]), (False, along[-1] - along[k])), key=lambda side: side[1]):
+        end = chain.start if at_start else chain.end
+        behind = end == FREE and float(np.linalg.norm(chain.points[0 if at_start else -1] - source)) < to_source
+        if left <= (free_within_m if behind else within_m) or k in (0, len(chain.points) - 1):
+            if end != FREE and len(graph.node_chains[end]) != 1:
+                return ("node", end)
+            return ("end", index, at_start)
+    return ("point", index, k)
+
+
+def _with_joins(view: BirdsEye, graph: Graph, joins: list[_GapJoin], within_m: float) -> Graph:
+    """The graph with the joins' chains in it: a chain end a join starts or ends at becomes a node (unless it is
+    one), a chain a join ends on is split at that point into two chains meeting at a new node (one node for the
+    joins that end within ``within_m`` of each other along it)."""
+    nodes = [position for position in graph.nodes]
+    end_nodes: dict[tuple[int, bool], int] = {}
+
+    def end_node(index: int, at_start: bool) -> int:
+        chain = graph.chains[index]
+        node = chain.start if at_start else chain.end
+        if node != FREE:
+            return node
+        if (index, at_start) not in end_nodes:
+            end_nodes[(index, at_start)] = len(nodes)
+            nodes.append(chain.points[0 if at_start else -1].copy())
+        return end_nodes[(index, at_start)]
+
+    splits: dict[int, dict[int, int]] = {}  # chain -> point index -> node
+
+    def target_node(target: tuple) -> int:
+        if target[0] == "node":
+            return target[1]
+        if target[0] == "end":
+            return end_node(target[1], target[2])
+        _, index, k = target
+        at_chain = splits.setdefault(index, {})
+        points = graph.chains[index].points
+        along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(points)))])
+        for other, node in at_chain.items():
+            if abs(along[other] - along[k]) <= within_m:
+                return node  # two joins onto one junction (a crossing's arms from both sides): one node
+        at_chain[k] = len(nodes)
+        nodes.append(points[k].copy())
+        return at_chain[k]
+
+    bridges, joined = [], set()
+    for join in joins:
+        start, end = end_node(join.chain, join.at_start), target_node(join.target)
+        if start == end or frozenset((start, end)) in joined:
+            continue  # both ends of a gap reach across it: one join
+        joined.add(frozenset((start, end)))
+        bridges.append((start, end))
+    chains = []
+    for index, chain in enumerate(graph.chains):
+        start = end_nodes.get((index, True), chain.start)
+        end = end_nodes.get((index, False), chain.end)
+        cuts = sorted(splits.get(index, {}).items())
+        bounds = [(0, start)] + cuts + [(len(chain.points) - 1, end)]
+        for (a, node_a), (b, node_b) in zip(bounds[:-1], bounds[1:]):
+            if b > a:
+                chains.append(Chain(chain.points[a:b + 1], node_a, node_b))
+    gaps = frozenset(range(len(chains), len(chains) + len(bridges)))
+    for start, end in bridges:
+        chains.append(Chain(_straight(nodes[start], nodes[end], view.cell_m), start, end))
+    node_chains: list[list[tuple[int, bool]]] = [[] for _ in nodes]
+    for index, chain in enumerate(chains):
+        if chain.start != FREE:
+            node_chains[chain.start].append((index, True))
+        if chain.end != FREE and (chain.end != chain.start or len(chain.points) > 2):
+            node_chains[chain.end].append((index, False))
+    return Graph(chains, np.array(nodes).reshape(-1, 2), node_chains, gaps=gaps)
+
+
+def _straight(a: np.ndarray, b: np.ndarray, step_m: float) -> np.ndarray:
+    """(N, 2): the segment from ``a`` to ``b`` with a point about every ``step_m`` (both ends, N >= 2)."""
+    count = max(1, int(math.ceil(float(np.linalg.norm(b - a)) / step_m)))
+    return a + (np.arange(count + 1) / count)[:, None] * (b - a)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -514,7 +896,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
             elif chosen is None and len(ways) >= 2:
                 point = BranchingPoint(graph.nodes[exit_end].copy(), incoming,
                                        tuple(_branch(view, graph, c, at_start, incoming, params) for c, at_start in ways))
-                pick = choose(point)
+                pick = None if _straight_on_unseen(view, graph, exit_end, point, params) else choose(point)
                 branching.append((point, pick))
                 if pick is None:
                     pieces.append(graph.nodes[exit_end][None, :])
@@ -560,6 +942,23 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
             end_kind = "open" if _runs_out_of_view(view, painted_end, incoming, params.gap_m) else "end"
             break
         c, k, landing = jump
+        inner = _skeleton_across(view, graph, painted_end, incoming, visited, params, half_width) \
+            if c is None else None
+        if inner is not None and inner[0] == "node":
+            # The paint across the gap is a junction's, its stub this side pruned as a spur (a dashed T's stem
+            # meeting the bar in a dash of its own): on to the junction, not back across the gap by a join there.
+            node = inner[1]
+            pieces.append(graph.nodes[node][None, :])
+            total += float(np.linalg.norm(graph.nodes[node] - painted_end))
+            back = np.array([-math.cos(incoming), -math.sin(incoming)])
+            for way, at_start in graph.node_chains[node]:
+                way_points = _oriented(graph.chains[way], at_start)
+                if way in graph.gaps and (way_points[-1] - way_points[0]) @ back > BACK_COS * _length(way_points):
+                    visited.add(way)
+            exit_end, chain_now = node, None
+            continue
+        if inner is not None:
+            c, k = inner[1], inner[2]
         if c is None:
             # A blob with no skeleton chain of its own (a short dash): through its middle to its far side.
             pieces.append(landing)
@@ -568,7 +967,23 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
             total += _length(np.vstack([painted_end[None, :], landing]))
             continue
         visited.add(c)
-        points, exit_end, _ = _enter(graph, c, k, incoming)
+        points, exit_end, match = _enter(graph, c, k, incoming)
+        if match < 0.5:
+            # Across the gap a stripe runs across the way (a dashed corner, a dashed T whose stem stops short of its
+            # bar): its sides that go on are the ways; with two, a branching point there.
+            sides = _sides_across(view, graph, c, k, incoming, params, half_width)
+            if len(sides) >= 2:
+                point = BranchingPoint(graph.chains[c].points[k].copy(), incoming,
+                                       tuple(branch for _, _, branch in sides))
+                pick = None if _straight_on_unseen_at(view, point, params) else choose(point)
+                branching.append((point, pick))
+                if pick is None:
+                    pieces.append(graph.chains[c].points[k][None, :])
+                    end_kind = "junction"
+                    break
+                points, exit_end = sides[pick][:2]
+            elif sides:
+                points, exit_end = sides[0][:2]
         chain_now, chain_piece, entry_node = c, len(pieces), FREE
         pieces.append(points)
         total += _length(points) + float(np.linalg.norm(points[0] - painted_end))
@@ -577,6 +992,8 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
         points = _trim_at_border(view, points)
     return Trace(points, end_kind, branching)
 
+
+BACK_COS = 0.7  # a way within 45 degrees of straight back
 
 FOLD_PROBE_M = (0.05, 0.6)  # a fold is judged by the paint's width this far back from where it ends
 FOLD_EXCESS = 0.35  # ... wider than the line by this many half-widths (and by FOLD_EXCESS_MIN_M) somewhere there
@@ -884,13 +1301,16 @@ def _branch(view: BirdsEye, graph: Graph, chain_index: int, at_start: bool, inco
     return Branch(direction, _wrap(direction - incoming), length, out_of_view)
 
 
+BRIDGE_FAN_DEG = 25.0  # across a gap the paint is looked for this far either side of the way there
+
+
 @functools.lru_cache(maxsize=8)
 def _bridge_fan(cell_m: float, gap_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The probes _bridge looks at, nearest first: (M,) distance ahead (m), (M,) offset across (m, nearest the axis
     first at each distance), (M,) the distance's rank. Read-only arrays."""
     distances, offsets, ranks = [], [], []
     for rank, distance in enumerate(np.arange(2.0 * cell_m, gap_m + cell_m / 2, cell_m)):
-        half_width = distance * math.tan(math.radians(25.0))
+        half_width = distance * math.tan(math.radians(BRIDGE_FAN_DEG))
         across = np.arange(-half_width, half_width + cell_m / 2, cell_m)
         across = across[np.argsort(np.abs(across))]
         distances.append(np.full(len(across), distance))
@@ -907,15 +1327,10 @@ def _bridge(view: BirdsEye, graph: Graph, point: np.ndarray, direction: float, v
     """Across a gap: the paint nearest ahead of ``point`` (within ``gap_m``, 25 degrees either side of
     ``direction``), and there (chain index, point index, its point (1, 2)) of the skeleton chain it belongs to, or
     (None, 0, (2, 2) middle and far side of the blob) when it has none; None when there is no paint ahead."""
-    unit = np.array([math.cos(direction), math.sin(direction)])
-    normal = np.array([-unit[1], unit[0]])
-    distances, offsets, _ = _bridge_fan(view.cell_m, params.gap_m)
-    probes = point + distances[:, None] * unit + offsets[:, None] * normal
-    hits = np.flatnonzero(_painted(view, np.rint(view.to_cells(probes)).astype(int)))
-    if len(hits) == 0:
+    landing = _landing(view, point, direction, params)
+    if landing is None:
         return None
-    # The fan is ordered by distance, then by offset from the axis: the first hit is the nearest paint ahead.
-    landing = probes[hits[0]]
+    unit = np.array([math.cos(direction), math.sin(direction)])
     candidates = [index for index in range(len(graph.chains)) if index not in visited]
     if candidates:
         points = np.vstack([graph.chains[index].points for index in candidates])
@@ -928,6 +1343,38 @@ def _bridge(view: BirdsEye, graph: Graph, point: np.ndarray, direction: float, v
             return index, k, graph.chains[index].points[k][None, :]
     blob = _blob_along(view, landing, unit)
     return None if blob is None else (None, 0, blob)
+
+
+def _landing(view: BirdsEye, point: np.ndarray, direction: float, params: PathParams) -> np.ndarray | None:
+    """(2,) the paint nearest ahead of ``point`` within ``gap_m`` and 25 degrees either side of ``direction``
+    (rad), or None."""
+    landing = _landings(view, point[None, :], np.array([direction]), params)[0]
+    return None if np.isnan(landing[0]) else landing
+
+
+def _landings(view: BirdsEye, points: np.ndarray, directions: np.ndarray, params: PathParams) -> np.ndarray:
+    """(S, 2): for each of the (S, 2) points and (S,) directions (rad), ``_landing`` (NaN where none)."""
+    units = np.column_stack([np.cos(directions), np.sin(directions)])
+    normals = np.column_stack([-units[:, 1], units[:, 0]])
+    distances, offsets, _ = _bridge_fan(view.cell_m, params.gap_m)
+    probes = points[:, None, :] + distances[None, :, None] * units[:, None, :] + offsets[None, :, None] * normals[:, None, :]
+    painted = _painted(view, np.rint(view.to_cells(probes.reshape(-1, 2))).astype(int)).reshape(len(points), -1)
+    # The fan is ordered by distance, then by offset from the axis: the first hit is the nearest paint ahead.
+    first = np.argmax(painted, axis=1)
+    landings = probes[np.arange(len(points)), first]
+    landings[~painted.any(axis=1)] = np.nan
+    return landings
+
+
+def _paint_ends(view: BirdsEye, points: np.ndarray, directions: np.ndarray, reach_m: float) -> np.ndarray:
+    """(S, 2): for each of the (S, 2) points and (S,) directions (rad), ``_paint_end``."""
+    step = view.cell_m
+    units = np.column_stack([np.cos(directions), np.sin(directions)])
+    distances = np.arange(step, reach_m + step / 2, step)
+    probes = points[:, None, :] + distances[None, :, None] * units[:, None, :]
+    painted = _painted(view, np.rint(view.to_cells(probes.reshape(-1, 2))).astype(int)).reshape(len(points), -1)
+    reach = np.where(painted.all(axis=1), len(distances), np.argmin(painted, axis=1))
+    return points + np.where(reach > 0, distances[np.maximum(reach - 1, 0)], 0.0)[:, None] * units
 
 
 def _blob_along(view: BirdsEye, landing: np.ndarray, unit: np.ndarray) -> np.ndarray | None:
