@@ -23,7 +23,8 @@ x forward, y left, origin under the body centre), why it stops, and the branchin
    across a gap may lie beyond the view); a free end is extended to where the paint ends, then joined across a gap
    of up to ``gap_m`` to the paint straight ahead (dashes whose ends the joins missed, a stop bar across the line;
    onto a stripe running across, its sides are the ways on), else the trace stops: ``end`` if the floor beyond is
-   in view, ``open`` if it is not.
+   in view, ``open`` if it is not. A trace that starts beside a node is kept only if it runs along the remembered
+   path it is given (there the nearest chain may be the wrong way out of the node).
 
 Everything here is pure numpy/OpenCV/scikit-image; the branch choice and the memory of earlier frames live in
 ``route.py``.
@@ -846,11 +847,15 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
         return None
     index, k, _ = found
     start_point = graph.chains[index].points[k]
-    for node, chains in zip(graph.nodes, graph.node_chains):
-        if len(chains) >= 3 and np.linalg.norm(node - start_point) < params.cluster_m + 0.04:
+    near_node = False
+    for position, chains in zip(graph.nodes, graph.node_chains):
+        if np.linalg.norm(position - start_point) >= params.cluster_m + 0.04:
+            continue
+        if len(chains) >= 3:
             # Right at a branching point every branch is as near: no start here (the caller starts further on,
             # with what it remembers of the way through).
             return None
+        near_node = near_node or bool(chains)
     points, exit_end, match = _enter(graph, index, k, start_direction)
     if len(points) >= 2:
         # Begin where the start projects on the way taken, not at a skeleton point behind it.
@@ -990,10 +995,34 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
     points = unfold(_dedupe(np.vstack(pieces)))
     if end_kind == "open":
         points = _trim_at_border(view, points)
+    if near_node and hint is not None and not _runs_along(points, hint):
+        # Beside a node the nearest chain may be the wrong way out of it (where a sharp hairpin's legs come apart,
+        # at a dashed junction whose way on lies across a gap): a trace that leaves the remembered path there is no
+        # start either.
+        return None
     return Trace(points, end_kind, branching)
 
 
 BACK_COS = 0.7  # a way within 45 degrees of straight back
+
+HINT_CHECK_M = 0.25  # a trace starting beside a node runs along the remembered path for its first this many metres
+HINT_GAP_M = 0.06  # ... within this of it
+
+
+def _runs_along(points: np.ndarray, hint: np.ndarray) -> bool:
+    """Whether the polyline ``points`` stays within HINT_GAP_M of the polyline ``hint`` over its first HINT_CHECK_M
+    (as far as the hint goes: a hint shorter than 5 cm says nothing)."""
+    hint_length = _length(hint)
+    if len(hint) < 2 or hint_length < 0.05:
+        return True
+    along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(points)))])
+    probe = points[along <= min(HINT_CHECK_M, hint_length)]
+    start, vec = hint[:-1], step_vectors(hint)
+    lengths2 = np.maximum(np.einsum("ij,ij->i", vec, vec), 1e-12)
+    t = np.clip(((probe[:, None, :] - start[None, :, :]) * vec[None, :, :]).sum(axis=2) / lengths2, 0.0, 1.0)
+    gaps = np.linalg.norm(start[None, :, :] + t[:, :, None] * vec[None, :, :] - probe[:, None, :], axis=2)
+    return bool(np.all(gaps.min(axis=1) <= HINT_GAP_M))
+
 
 FOLD_PROBE_M = (0.05, 0.6)  # a fold is judged by the paint's width this far back from where it ends
 FOLD_EXCESS = 0.35  # ... wider than the line by this many half-widths (and by FOLD_EXCESS_MIN_M) somewhere there

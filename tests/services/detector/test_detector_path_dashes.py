@@ -1,15 +1,20 @@
 """Junctions of dashed lines, on frames rendered by camera_sim's own camera: where the dashes' gaps cut a T or an X
 apart (the stem stops short of the bar, the branch meets the route only in a gap of it, the arms of a crossing end a
 few centimetres past it), the graph is joined across the gaps, the chooser is asked once, and the path takes the
-branch the route plan names."""
+branch the route plan names. And beside the node where a sharp hairpin's legs part, a trace from memory does not
+start on the leg the remembered path does not run on."""
 
 from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 from rendered_frames import line
+from services.detector.floor import BirdsEye
+from services.detector.path import build_graph, trace
+from services.detector.settings import DetectorSettings
 from test_detector_path import ON_PAINT_M, along, distances, fly, scene_of  # noqa: F401 (scene_of: the fixture)
 
 DASH = (0.25, 0.15)  # on, off (m); a dash starts at each line's first point
@@ -70,3 +75,44 @@ def test_a_crossing_of_dashed_lines_is_flown_straight_through(scene_of) -> None:
             path = path[:-1]
         assert np.all(distances(path, route) <= 0.03), f"frame {k}: off the route"
     assert results[-1].route.end == "open" and paths[-1][:, 0].max() >= 1.2
+
+
+def hairpin_view(half_angle_deg: float, width_m: float = 0.07) -> tuple[BirdsEye, np.ndarray, np.ndarray]:
+    """A bird's-eye view (1 cm cells, all seen) of a hairpin with its vertex at (0.5, 0) floor m and its legs
+    ``half_angle_deg`` either side of the -x axis: (view, the right leg's far end, the left leg's)."""
+    cell, x_top, y_left = 0.01, 1.0, 0.6
+    vertex = np.array([0.5, 0.0])
+    half = math.radians(half_angle_deg)
+    right, left = (vertex + 0.7 * np.array([-math.cos(half), side * math.sin(half)]) for side in (-1.0, 1.0))
+
+    def cell_of(point: np.ndarray) -> tuple[int, int]:  # (col, row), as cv2 draws
+        return int(round((y_left - point[1]) / cell - 0.5)), int(round((x_top - point[0]) / cell - 0.5))
+
+    paint = np.zeros((120, 120), np.uint8)
+    for end in (right, left):
+        cv2.line(paint, cell_of(end), cell_of(vertex), 1, int(round(width_m / cell)))
+    return BirdsEye(paint.astype(bool), np.ones(paint.shape, bool), x_top, y_left, cell), right, left
+
+
+def test_beside_where_a_hairpins_legs_part_a_start_on_the_leg_not_remembered_is_no_start() -> None:
+    """A 140-degree hairpin whose legs part at a node 10 cm short of its vertex, the remembered path running out
+    along the left leg: a start beside the node, a little nearer the right leg and looking back along neither, took
+    the right leg (the one flown in); now it is no start there (the caller starts further on), and a start further
+    along the remembered path takes the left leg."""
+    view, right, left = hairpin_view(20.0)
+    params = DetectorSettings().path_params()
+    graph = build_graph(view, params, 0.07)
+    parting = [node for node, chains in enumerate(graph.node_chains) if len(chains) == 2]
+    assert len(parting) == 1 and np.linalg.norm(graph.nodes[parting[0]] - [0.4, 0.0]) <= 0.03
+    vertex = np.array([0.5, 0.0])
+    out = (left - vertex) / np.linalg.norm(left - vertex)
+    for start in ([0.40, -0.01], [0.36, -0.02]):
+        start = np.array(start)
+        hint = np.vstack([start, vertex + 0.6 * out])
+        assert trace(view, graph, start, math.pi, params, lambda point: None, 0.07, hint) is None, f"start {start}"
+        without_memory = trace(view, graph, start, math.pi, params, lambda point: None, 0.07)
+        assert without_memory is not None and without_memory.points[-1][1] < -0.1  # the nearer leg: the right
+    start = vertex + 0.2 * out
+    found = trace(view, graph, start, math.atan2(out[1], out[0]), params, lambda point: None, 0.07,
+                  np.vstack([start, vertex + 0.6 * out]))
+    assert found is not None and np.all(distances(found.points, [vertex.tolist(), left.tolist()]) <= 0.02)
