@@ -434,7 +434,8 @@ def _join_gaps(view: BirdsEye, graph: Graph, params: PathParams, reach_m: float,
     chain_label, node_label = _skeleton_labels(view, graph)
     landed = np.flatnonzero(~np.isnan(landings[:, 0]))
     landed_on = _piece_labels(view, landings[landed])
-    across = [int(i) for i, label in zip(landed, landed_on)
+    piece_at = {int(i): int(label) for i, label in zip(landed, landed_on)}
+    across = [i for i, label in piece_at.items()
               if label not in (0, chain_label[sources[i][0]])]  # else the same piece of paint: no gap there
     # Where the border cuts a stripe its skeleton bends: no direction to look in.
     backs = [_last_stretch(sources[i][2], GAP_HEADING_M) for i in across]
@@ -452,7 +453,7 @@ def _join_gaps(view: BirdsEye, graph: Graph, params: PathParams, reach_m: float,
         index, at_start, points, end = sources[i]
         may_fold = wide - half_width >= max(FOLD_EXCESS * half_width, FOLD_EXCESS_MIN_M)
         join = _gap_join(view, graph, params, index, at_start, points, end, float(headings[i]), tips[i],
-                         landings[i], reach_m, half_width, skeleton, may_fold)
+                         landings[i], piece_at[i], reach_m, half_width, skeleton, may_fold)
         if join is not None:
             joins.append(join)
     # Two pieces of paint are joined once (both ends of a gap reach across it): by the shortest join.
@@ -500,16 +501,15 @@ def _piece_labels(view: BirdsEye, points: np.ndarray) -> np.ndarray:
 
 
 def _gap_join(view: BirdsEye, graph: Graph, params: PathParams, index: int, at_start: bool, points: np.ndarray,
-              end: np.ndarray, heading: float, tip: np.ndarray, landing: np.ndarray, reach_m: float,
+              end: np.ndarray, heading: float, tip: np.ndarray, landing: np.ndarray, label: int, reach_m: float,
               half_width: float, skeleton: _SkeletonPoints, may_fold: bool = True) -> _GapJoin | None:
     """The join across the gap ahead of one end of chain ``index`` (``points`` toward that end, which is at ``end``,
-    looking along ``heading`` from where the paint ends, ``tip``, onto another piece of paint at ``landing``), or
-    None (a fold: unless not ``may_fold``, no skeleton near where it lands)."""
+    looking along ``heading`` from where the paint ends, ``tip``, onto another piece of paint, ``label``, at
+    ``landing``), or None (a fold: unless not ``may_fold``, no skeleton near where it lands)."""
     chain = graph.chains[index]
     node = chain.start if at_start else chain.end
     if node == FREE and may_fold and half_width > 0 and _wedge(view, points, tip, half_width) is not None:
         return None  # a sharp hairpin's vertex: the trace goes round it, not across
-    label = _piece_label(view, landing)
     best = skeleton.near(landing, reach_m, label, tip, heading, half_width)
     if best is None:
         return None
