@@ -378,10 +378,12 @@ def _is_stripe_stub(view: BirdsEye, points: np.ndarray, tip: np.ndarray, half_wi
     of a dashed junction cut short by a gap: the paint the line's width all along it to its end, and beyond the
     end, across a gap, other paint or the edge of the view. Not a spur (a square end's fork, a sharp corner's: the
     paint narrows to the corner it runs into) nor a fold (wider than the line: two legs side by side)."""
+    if _length(points) < half_width:
+        return False  # a square end's fork, no longer than the paint is wide: its direction says nothing
     radius = _radius_along(view, points)
     if not np.all((radius >= STUB_WIDTH[0] * half_width) & (radius <= STUB_WIDTH[1] * half_width)):
         return False
-    heading = _heading(points, at_end=True, reach_m=GAP_HEADING_M)
+    heading = _end_heading(points, half_width)
     if _runs_out_of_view(view, tip, heading, params.gap_m):
         return True
     landing = _landing(view, tip, heading, params)
@@ -426,42 +428,60 @@ def _join_gaps(view: BirdsEye, graph: Graph, params: PathParams, reach_m: float,
             points = chain.points[::-1] if at_start else chain.points
             node = chain.start if at_start else chain.end
             sources.append((index, at_start, points, points[-1] if node == FREE else graph.nodes[node]))
+    joined = _joined(view, graph, sources, params, reach_m, half_width, from_paint=True)
+    # On through the nodes the joins reach, across the next gap: a dashed route that crosses a line in a gap of its
+    # own (dash, gap, the line, gap, dash) goes through that line by a join, not by a chain of paint.
+    onward = [(index, False, chain.points, joined.nodes[chain.end]) for index, chain in enumerate(joined.chains)
+              if index in joined.gaps]
+    return _joined(view, joined, onward, params, reach_m, half_width, from_paint=False) if onward else joined
+
+
+def _joined(view: BirdsEye, graph: Graph, sources: list, params: PathParams, reach_m: float, half_width: float,
+            from_paint: bool) -> Graph:
+    """``graph`` with the joins across the gaps ahead of ``sources`` ((chain, at_start, its points toward that end,
+    where it ends)); ``from_paint``: the sources are chains of paint (whose direction the view's border bends, and
+    whose free end may be a fold's vertex), not joins."""
     if not sources:
         return graph
-    headings = np.array([_heading(points, at_end=True, reach_m=GAP_HEADING_M) for _, _, points, _ in sources])
+    headings = np.array([_end_heading(points, half_width) for _, _, points, _ in sources])
     tips = _paint_ends(view, np.array([end for *_, end in sources]), headings, params.spur_m)
     landings = _landings(view, tips, headings, params)
     chain_label, node_label = _skeleton_labels(view, graph)
     landed = np.flatnonzero(~np.isnan(landings[:, 0]))
     landed_on = _piece_labels(view, landings[landed])
     piece_at = {int(i): int(label) for i, label in zip(landed, landed_on)}
-    across = [i for i, label in piece_at.items()
-              if label not in (0, chain_label[sources[i][0]])]  # else the same piece of paint: no gap there
-    # Where the border cuts a stripe its skeleton bends: no direction to look in.
-    backs = [_last_stretch(sources[i][2], GAP_HEADING_M) for i in across]
-    inside = view.seen_at(np.vstack(backs), margin_cells=BORDER_TRIM_CELLS) if backs else np.zeros(0, bool)
-    bounds = np.cumsum([0] + [len(back) for back in backs])
-    across = [i for i, a, b in zip(across, bounds[:-1], bounds[1:]) if inside[a:b].all()]
+    # The piece a source leaves from: its chain's (a join's: the piece at its far end, where it goes on from).
+    own = {i: chain_label[sources[i][0]] if from_paint else node_label[graph.chains[sources[i][0]].end]
+           for i in piece_at}
+    across = [i for i, label in piece_at.items() if label not in (0, own[i])]  # else the same piece: no gap there
+    if from_paint:
+        # Where the border cuts a stripe its skeleton bends: no direction to look in.
+        backs = [_last_stretch(sources[i][2], GAP_HEADING_M) for i in across]
+        inside = view.seen_at(np.vstack(backs), margin_cells=BORDER_TRIM_CELLS) if backs else np.zeros(0, bool)
+        bounds = np.cumsum([0] + [len(back) for back in backs])
+        across = [i for i, a, b in zip(across, bounds[:-1], bounds[1:]) if inside[a:b].all()]
     # A fold's vertex (a free end; the trace goes round it, not across) has paint wider than the line within
     # FOLD_PROBE_M of it: the ends with none there are not folds (one look at all of them; _wedge for the others).
     stretches = [_last_stretch(sources[i][2], FOLD_PROBE_M[1]) for i in across]
-    widest = np.maximum.reduceat(_radius_along(view, np.vstack(stretches)), np.cumsum([0] + [len(x) for x in stretches])[:-1]) \
-        if stretches else np.zeros(0)
+    widest = np.maximum.reduceat(_radius_along(view, np.vstack(stretches)),
+                                 np.cumsum([0] + [len(x) for x in stretches])[:-1]) if stretches else np.zeros(0)
     skeleton = _SkeletonPoints(graph, chain_label, node_label)
     joins: list[_GapJoin] = []
     for i, wide in zip(across, widest):
         index, at_start, points, end = sources[i]
-        may_fold = wide - half_width >= max(FOLD_EXCESS * half_width, FOLD_EXCESS_MIN_M)
+        may_fold = from_paint and wide - half_width >= max(FOLD_EXCESS * half_width, FOLD_EXCESS_MIN_M)
         join = _gap_join(view, graph, params, index, at_start, points, end, float(headings[i]), tips[i],
-                         landings[i], piece_at[i], reach_m, half_width, skeleton, may_fold)
+                         landings[i], piece_at[i], reach_m, half_width, skeleton, may_fold, own[i])
         if join is not None:
             joins.append(join)
-    # Two pieces of paint are joined once (both ends of a gap reach across it): by the shortest join.
+    # Two pieces of paint are joined once (both ends of a gap reach across it): by the shortest join, and not again
+    # where an earlier pass joined them.
+    done = {frozenset((node_label[graph.chains[c].start], node_label[graph.chains[c].end])) for c in graph.gaps}
     shortest: dict[frozenset, _GapJoin] = {}
     for join in joins:
-        if join.pieces not in shortest or join.length_m < shortest[join.pieces].length_m:
+        if join.pieces not in done and (join.pieces not in shortest or join.length_m < shortest[join.pieces].length_m):
             shortest[join.pieces] = join
-    joins = [join for join in joins if shortest[join.pieces] is join]
+    joins = [join for join in joins if shortest.get(join.pieces) is join]
     return _with_joins(view, graph, joins, params.cluster_m) if joins else graph
 
 
@@ -474,10 +494,13 @@ def _pieces(view: BirdsEye) -> np.ndarray:
 
 
 def _skeleton_labels(view: BirdsEye, graph: Graph) -> tuple[list[int], list[int]]:
-    """The piece of paint (``_pieces``' label) each chain and each node lies in."""
+    """The piece of paint (``_pieces``' label) each chain and each node lies in (0 for a join: it lies across a
+    gap; a node off the paint takes its chains')."""
     middles = np.array([chain.points[len(chain.points) // 2] for chain in graph.chains]).reshape(-1, 2)
-    chain_label = _piece_labels(view, middles).tolist()
-    node_label = [max([chain_label[c] for c, _ in at_node], default=0) for at_node in graph.node_chains]
+    chain_label = [0 if index in graph.gaps else int(label)
+                   for index, label in enumerate(_piece_labels(view, middles))]
+    node_label = [int(label) or max([chain_label[c] for c, _ in at_node], default=0)
+                  for label, at_node in zip(_piece_labels(view, graph.nodes.reshape(-1, 2)), graph.node_chains)]
     return chain_label, node_label
 
 
@@ -502,10 +525,11 @@ def _piece_labels(view: BirdsEye, points: np.ndarray) -> np.ndarray:
 
 def _gap_join(view: BirdsEye, graph: Graph, params: PathParams, index: int, at_start: bool, points: np.ndarray,
               end: np.ndarray, heading: float, tip: np.ndarray, landing: np.ndarray, label: int, reach_m: float,
-              half_width: float, skeleton: _SkeletonPoints, may_fold: bool = True) -> _GapJoin | None:
+              half_width: float, skeleton: _SkeletonPoints, may_fold: bool, own: int) -> _GapJoin | None:
     """The join across the gap ahead of one end of chain ``index`` (``points`` toward that end, which is at ``end``,
     looking along ``heading`` from where the paint ends, ``tip``, onto another piece of paint, ``label``, at
-    ``landing``), or None (a fold: unless not ``may_fold``, no skeleton near where it lands)."""
+    ``landing``, from the piece ``own``), or None (a fold: unless not ``may_fold``, no skeleton near where it
+    lands)."""
     chain = graph.chains[index]
     node = chain.start if at_start else chain.end
     if node == FREE and may_fold and half_width > 0 and _wedge(view, points, tip, half_width) is not None:
@@ -520,8 +544,7 @@ def _gap_join(view: BirdsEye, graph: Graph, params: PathParams, index: int, at_s
         return None
     target = graph.nodes[best[1]] if best[0] == "node" else graph.chains[best[1]].points[
         best[2] if best[0] == "point" else (0 if best[2] else -1)]
-    return _GapJoin(index, at_start, best, frozenset((skeleton.chain_label[index], label)),
-                    float(np.linalg.norm(target - end)))
+    return _GapJoin(index, at_start, best, frozenset((own, label)), float(np.linalg.norm(target - end)))
 
 
 def _last_stretch(points: np.ndarray, length_m: float) -> np.ndarray:
@@ -531,16 +554,31 @@ def _last_stretch(points: np.ndarray, length_m: float) -> np.ndarray:
     return back[along <= length_m]
 
 
+def _scrap(view: BirdsEye, graph: Graph, c: int, at_start: bool, half_width: float) -> bool:
+    """Whether the way out of a node along chain ``c`` is a scrap, not a way: it ends freely in view within the
+    line's width (a square end's fork left at a lone dash's node, which a join across a gap has made a junction)."""
+    chain = graph.chains[c]
+    if (chain.end if at_start else chain.start) != FREE or chain.length_m >= 2.0 * half_width:
+        return False
+    points = _oriented(chain, at_start)
+    return not _runs_out_of_view(view, points[-1], _heading(points, True, 0.1), 0.05)
+
+
 def _sides_across(view: BirdsEye, graph: Graph, c: int, k: int, incoming: float, params: PathParams,
                   half_width: float) -> list[tuple[np.ndarray, int, Branch]]:
     """The ways along chain ``c`` either side of its point ``k`` (a stripe across the way ``incoming`` (rad) came):
     (points from there on, the node or FREE at that end, the branch), without a side that ends freely within the
-    line's width (a stripe's overhang beyond a corner, not a way)."""
+    line's width or the stripe's own (a stripe's overhang beyond a corner: not a way); none on a scrap of paint
+    thinner than the line."""
     chain = graph.chains[c]
+    radius = float(_radius_along(view, chain.points[k:k + 1])[0])
+    if radius < STUB_WIDTH[0] * half_width:
+        return []  # thinner than the line: a scrap of paint, not a stripe
+    width = max(2.0 * half_width, 2.0 * radius)
     sides = []
     for points, end in ((chain.points[k:], chain.end), (chain.points[:k + 1][::-1], chain.start)):
         length = _length(points)
-        if len(points) < 2 or (end == FREE and length < 2.0 * half_width):
+        if len(points) < 2 or (end == FREE and length < width):
             continue
         steps = norms(step_vectors(points))
         far = min(int(np.searchsorted(np.cumsum(steps), params.branch_probe_m)) + 1, len(points) - 1)
@@ -706,14 +744,16 @@ def _with_joins(view: BirdsEye, graph: Graph, joins: list[_GapJoin], within_m: f
         nodes.append(points[k].copy())
         return at_chain[k]
 
-    bridges, joined = [], set()
+    # Nodes a chain already joins (a join of an earlier pass, a chain of paint) are not joined again.
+    joined = {frozenset((chain.start, chain.end)) for chain in graph.chains if FREE not in (chain.start, chain.end)}
+    bridges = []
     for join in joins:
         start, end = end_node(join.chain, join.at_start), target_node(join.target)
         if start == end or frozenset((start, end)) in joined:
             continue  # both ends of a gap reach across it: one join
         joined.add(frozenset((start, end)))
         bridges.append((start, end))
-    chains = []
+    chains, gaps = [], set()
     for index, chain in enumerate(graph.chains):
         start = end_nodes.get((index, True), chain.start)
         end = end_nodes.get((index, False), chain.end)
@@ -721,8 +761,10 @@ def _with_joins(view: BirdsEye, graph: Graph, joins: list[_GapJoin], within_m: f
         bounds = [(0, start)] + cuts + [(len(chain.points) - 1, end)]
         for (a, node_a), (b, node_b) in zip(bounds[:-1], bounds[1:]):
             if b > a:
+                if index in graph.gaps:
+                    gaps.add(len(chains))  # a piece of a join is a join
                 chains.append(Chain(chain.points[a:b + 1], node_a, node_b))
-    gaps = frozenset(range(len(chains), len(chains) + len(bridges)))
+    gaps |= set(range(len(chains), len(chains) + len(bridges)))
     for start, end in bridges:
         chains.append(Chain(_straight(nodes[start], nodes[end], view.cell_m), start, end))
     node_chains: list[list[tuple[int, bool]]] = [[] for _ in nodes]
@@ -731,7 +773,7 @@ def _with_joins(view: BirdsEye, graph: Graph, joins: list[_GapJoin], within_m: f
             node_chains[chain.start].append((index, True))
         if chain.end != FREE and (chain.end != chain.start or len(chain.points) > 2):
             node_chains[chain.end].append((index, False))
-    return Graph(chains, np.array(nodes).reshape(-1, 2), node_chains, gaps=gaps)
+    return Graph(chains, np.array(nodes).reshape(-1, 2), node_chains, gaps=frozenset(gaps))
 
 
 def _straight(a: np.ndarray, b: np.ndarray, step_m: float) -> np.ndarray:
@@ -752,6 +794,17 @@ def _heading(points: np.ndarray, at_end: bool, reach_m: float) -> float:
     along = np.concatenate([[0.0], np.cumsum(steps)])
     k = min(max(int(np.searchsorted(along, reach_m)), 1), len(pts) - 1)
     delta = pts[0] - pts[k] if at_end else pts[k] - pts[0]
+    return math.atan2(delta[1], delta[0])
+
+
+def _end_heading(points: np.ndarray, half_width: float) -> float:
+    """Direction (rad) a polyline arrives at its last point in, over GAP_HEADING_M before its last ``half_width``
+    (where a skeleton bends into a square end's corner), or as much of that as it has."""
+    back = points[::-1]
+    along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(back)))])
+    near = min(int(np.searchsorted(along, half_width)), len(back) - 2) if along[-1] > half_width + 0.03 else 0
+    far = max(min(int(np.searchsorted(along, along[near] + GAP_HEADING_M)), len(back) - 1), near + 1)
+    delta = back[near] - back[far]
     return math.atan2(delta[1], delta[0])
 
 
@@ -880,7 +933,8 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
         tail = np.vstack(pieces)
         incoming = _heading(tail, at_end=True, reach_m=0.15) if _length(tail) > 0.03 else start_direction
         if exit_end != FREE:
-            ways = [(c, at_start) for c, at_start in graph.node_chains[exit_end] if c not in visited]
+            ways = [(c, at_start) for c, at_start in graph.node_chains[exit_end]
+                    if c not in visited and not _scrap(view, graph, c, at_start, half_width)]
             chosen = None
             if fold_line is not None and len(ways) >= 2:
                 # Back from a fold (or from the start, on a fold's way back) to where its legs part: the way back is
