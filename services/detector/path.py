@@ -446,14 +446,18 @@ def _joined(view: BirdsEye, graph: Graph, sources: list, params: PathParams, rea
     headings = np.array([_end_heading(points, half_width) for _, _, points, _ in sources])
     tips = _paint_ends(view, np.array([end for *_, end in sources]), headings, params.spur_m)
     landings = _landings(view, tips, headings, params)
-    chain_label, node_label = _skeleton_labels(view, graph)
     landed = np.flatnonzero(~np.isnan(landings[:, 0]))
-    landed_on = _piece_labels(view, landings[landed])
-    piece_at = {int(i): int(label) for i, label in zip(landed, landed_on)}
+    if not len(landed):
+        return graph
     # The piece a source leaves from: its chain's (a join's: the piece at its far end, where it goes on from).
-    own = {i: chain_label[sources[i][0]] if from_paint else node_label[graph.chains[sources[i][0]].end]
-           for i in piece_at}
+    leaving = np.array([points[len(points) // 2] if from_paint else end for _, _, points, end in
+                        (sources[i] for i in landed)])
+    own = dict(zip(landed.tolist(), _piece_labels(view, leaving).tolist()))
+    piece_at = dict(zip(landed.tolist(), _piece_labels(view, landings[landed]).tolist()))
     across = [i for i, label in piece_at.items() if label not in (0, own[i])]  # else the same piece: no gap there
+    if not across:
+        return graph
+    chain_label, node_label = _skeleton_labels(view, graph)
     if from_paint:
         # Where the border cuts a stripe its skeleton bends: no direction to look in.
         backs = [_last_stretch(sources[i][2], GAP_HEADING_M) for i in across]
