@@ -1034,7 +1034,11 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
         if match < 0.5:
             # Across the gap a stripe runs across the way (a dashed corner, a dashed T whose stem stops short of its
             # bar): its sides that go on are the ways; with two, a branching point there.
-            sides = _sides_across(view, graph, c, k, incoming, params, half_width)
+            # (As wide as the line came along, at least: a frame at the route's end may see scraps only, and the
+            # line's width taken over the last frames shrinks with them.)
+            came = float(np.median(_radius_along(view, graph.chains[chain_now].points))) if chain_now is not None \
+                else 0.0
+            sides = _sides_across(view, graph, c, k, incoming, params, max(half_width, came))
             if len(sides) >= 2:
                 point = BranchingPoint(graph.chains[c].points[k].copy(), incoming,
                                        tuple(branch for _, _, branch in sides))
