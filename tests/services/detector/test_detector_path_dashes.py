@@ -1,0 +1,118 @@
+"""Junctions of dashed lines, on frames rendered by camera_sim's own camera: where the dashes' gaps cut a T or an X
+apart (the stem stops short of the bar, the branch meets the route only in a gap of it, the arms of a crossing end a
+few centimetres past it), the graph is joined across the gaps, the chooser is asked once, and the path takes the
+branch the route plan names. And beside the node where a sharp hairpin's legs part, a trace from memory does not
+start on the leg the remembered path does not run on."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from rendered_frames import line
+from services.detector.floor import BirdsEye
+from services.detector.path import build_graph, trace
+from services.detector.settings import DetectorSettings
+from test_detector_path import ON_PAINT_M, along, distances, fly, scene_of  # noqa: F401 (scene_of: the fixture)
+
+DASH = (0.25, 0.15)  # on, off (m); a dash starts at each line's first point
+
+
+def decisions(results) -> list[str]:
+    return [r.decision.choice for r in results if r.decision is not None]
+
+
+def t_across_a_gap(scene_of):
+    """A dashed route along +x whose last dash before the bar ends at x = 0.45, turning left at (0.6, 0) into a dashed
+    bar; the bar's right arm a dashed marking: the T exists only across the 10 cm gap before the bar."""
+    return scene_of(line([[-3.0, 0.0], [0.6, 0.0], [0.6, 2.0]], 0.10, dash_m=DASH),
+                    line([[0.6, 0.0], [0.6, -2.0]], 0.10, role="marking", dash_m=DASH))
+
+
+def test_a_dashed_t_whose_stem_stops_short_of_the_bar_asks_the_chooser(scene_of) -> None:
+    scene = t_across_a_gap(scene_of)
+    for plan, side in [((), 1.0), (("right",), -1.0), (("left",), 1.0)]:
+        results, paths = fly(scene, along((-0.4, 0.0), 0.0, 10), plan=plan)
+        assert decisions(results) == ["left" if side > 0 else "right"], f"plan {plan}: {decisions(results)}"
+        tail = paths[-1][paths[-1][:, 1] * side > 0.15]
+        assert len(tail) >= 3, f"plan {plan}: the path does not go on along the chosen arm of the bar"
+        assert np.all(distances(tail, [[0.6, -2.0], [0.6, 2.0]]) <= ON_PAINT_M)
+
+
+def test_a_branch_that_meets_a_dashed_route_in_a_gap_is_a_branching_point(scene_of) -> None:
+    """The route's dash ends at x = 0.25 and the next begins at 0.40; the branch's first dash (centred on x = 0.29)
+    touches the end of the first: one L of paint, with the way straight on across the gap."""
+    route = [[-3.0, 0.0], [3.0, 0.0]]
+    branch = [[0.29, 0.0], [0.29, -2.0]]
+    scene = scene_of(line(route, 0.08, dash_m=DASH), line(branch, 0.08, role="marking", dash_m=DASH))
+    for plan in [("straight",), ("right",)]:
+        results, paths = fly(scene, along((-0.5, 0.0), 0.0, 12), plan=plan)
+        assert decisions(results) == list(plan), f"plan {plan}: {decisions(results)}"
+        if plan == ("straight",):
+            for k, path in enumerate(paths):
+                assert path is not None and np.all(distances(path, route) <= 0.03), f"frame {k}: off the route"
+            assert paths[-1][:, 0].max() >= 1.0, "the path goes on straight past the branch"
+        else:
+            tail = paths[-1][paths[-1][:, 1] < -0.15]
+            assert len(tail) >= 3 and np.all(distances(tail, branch) <= ON_PAINT_M)
+
+
+def test_a_crossing_of_dashed_lines_is_flown_straight_through(scene_of) -> None:
+    """Dashes of both lines overlap at the crossing and stop a few centimetres past it: the arms there are stubs,
+    and the way on lies across the gaps."""
+    route = [[-3.0, 0.0], [3.0, 0.0]]
+    scene = scene_of(line(route, 0.09, dash_m=(0.3, 0.1)),
+                     line([[0.5, -2.0], [0.5, 2.0]], 0.09, role="marking", dash_m=(0.3, 0.1)))
+    results, paths = fly(scene, along((-0.4, 0.0), 0.0, 22))
+    assert decisions(results) == ["straight"]
+    for k, (result, path) in enumerate(zip(results, paths)):
+        assert path is not None, f"frame {k}: no path"
+        if result.route.end == "junction":
+            # Not decided while the dash beyond is out of view: the path stops at the crossing's node, inside it.
+            assert np.linalg.norm(path[-1] - [0.5, 0.0]) <= 0.08, f"frame {k}: stops at {path[-1]}"
+            path = path[:-1]
+        assert np.all(distances(path, route) <= 0.03), f"frame {k}: off the route"
+    assert results[-1].route.end == "open" and paths[-1][:, 0].max() >= 1.2
+
+
+def hairpin_view(half_angle_deg: float, width_m: float = 0.07) -> tuple[BirdsEye, np.ndarray, np.ndarray]:
+    """A bird's-eye view (1 cm cells, all seen) of a hairpin with its vertex at (0.5, 0) floor m and its legs
+    ``half_angle_deg`` either side of the -x axis: (view, the right leg's far end, the left leg's)."""
+    cell, x_top, y_left = 0.01, 1.0, 0.6
+    vertex = np.array([0.5, 0.0])
+    half = math.radians(half_angle_deg)
+    right, left = (vertex + 0.7 * np.array([-math.cos(half), side * math.sin(half)]) for side in (-1.0, 1.0))
+
+    def cell_of(point: np.ndarray) -> tuple[int, int]:  # (col, row), as cv2 draws
+        return int(round((y_left - point[1]) / cell - 0.5)), int(round((x_top - point[0]) / cell - 0.5))
+
+    paint = np.zeros((120, 120), np.uint8)
+    for end in (right, left):
+        cv2.line(paint, cell_of(end), cell_of(vertex), 1, int(round(width_m / cell)))
+    return BirdsEye(paint.astype(bool), np.ones(paint.shape, bool), x_top, y_left, cell), right, left
+
+
+def test_beside_where_a_hairpins_legs_part_a_start_on_the_leg_not_remembered_is_no_start() -> None:
+    """A 140-degree hairpin whose legs part at a node 10 cm short of its vertex, the remembered path running out
+    along the left leg: a start beside the node, a little nearer the right leg and looking back along neither, took
+    the right leg (the one flown in); now it is no start there (the caller starts further on), and a start further
+    along the remembered path takes the left leg."""
+    view, right, left = hairpin_view(20.0)
+    params = DetectorSettings().path_params()
+    graph = build_graph(view, params, 0.07)
+    parting = [node for node, chains in enumerate(graph.node_chains) if len(chains) == 2]
+    assert len(parting) == 1 and np.linalg.norm(graph.nodes[parting[0]] - [0.4, 0.0]) <= 0.03
+    vertex = np.array([0.5, 0.0])
+    out = (left - vertex) / np.linalg.norm(left - vertex)
+    for start in ([0.40, -0.01], [0.36, -0.02]):
+        start = np.array(start)
+        hint = np.vstack([start, vertex + 0.6 * out])
+        assert trace(view, graph, start, math.pi, params, lambda point: None, 0.07, hint) is None, f"start {start}"
+        without_memory = trace(view, graph, start, math.pi, params, lambda point: None, 0.07)
+        assert without_memory is not None and without_memory.points[-1][1] < -0.1  # the nearer leg: the right
+    start = vertex + 0.2 * out
+    found = trace(view, graph, start, math.atan2(out[1], out[0]), params, lambda point: None, 0.07,
+                  np.vstack([start, vertex + 0.6 * out]))
+    assert found is not None and np.all(distances(found.points, [vertex.tolist(), left.tolist()]) <= 0.02)
