@@ -257,7 +257,11 @@ class Controller:
             return False
         path = np.asarray(line.path, dtype=float)
         along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
-        probe = path[(along >= RESUME_PATH_M) & (along <= 0.8)]
+        # The part of the path that makes it a way on (it reaches RESUME_PATH_M from the vehicle), measured as the
+        # resume test measures it: from the vehicle. A path that starts a few centimetres off the vehicle reaches
+        # 0.3 m with less than 0.3 m of its own length (zigzag-s20 flew back along its last leg so).
+        away = np.linalg.norm(path, axis=1)
+        probe = path[(away >= 0.5 * RESUME_PATH_M) & (along <= 0.8)]
         if len(probe) == 0:
             return False
         world = np.array([self._to_odometry(line, point) for point in probe])

@@ -11,7 +11,7 @@ import pytest
 
 from common.messages import Command, Direction, LineDetection
 from services.navigator import path_tracking as pt
-from services.navigator.control import Controller, Mode
+from services.navigator.control import RESUME_PATH_M, Controller, Mode
 from services.navigator.settings import NavigatorSettings
 
 PARAMS = pt.TrackingParams(max_speed_mps=1.0, lateral_accel_mps2=1.0, brake_accel_mps2=1.0)
@@ -172,6 +172,23 @@ def test_path_policy_over_the_end_does_not_take_the_way_it_came_for_a_way_on() -
     on = np.array([[-d * math.cos(yaw), -d * math.sin(yaw)] for d in np.arange(0.0, 1.0, 0.05)])
     out = step(controller, 42, line(42, on, "open", velocity=(0.0, 0.0), odom=(2.0, 0.0, yaw)))
     assert out.mode is Mode.FOLLOW
+
+
+def test_path_policy_over_the_end_does_not_take_a_short_way_back_for_a_way_on() -> None:
+    """The way it came seen from a few centimetres off the vehicle: the path reaches 0.33 m from the vehicle with
+    only 0.29 m of its own length; it still runs back over the way just flown, so the search goes on."""
+    controller = Controller(NavigatorSettings())
+    for k in range(40):  # flown along y = 0 from x = 0 to x = 2 (odometry), heading +x
+        step(controller, k, line(k, straight(2.0 - 0.05 * k), odom=(0.05 * k, 0.0, 0.0)))
+    step(controller, 40, line(40, np.array([[0.0, 0.0], [0.02, 0.0]]), "end", velocity=(0.0, 0.0),
+                              odom=(2.0, 0.0, 0.0)))
+    yaw = math.radians(-160.0)  # yawed round while searching: the way back (-x) lies to the right, a little behind
+    c, s = math.cos(yaw), math.sin(yaw)
+    world = np.array([[2.0 - 0.04 - d, 0.0] for d in np.linspace(0.0, 0.29, 7)])
+    back = np.array([[c * (x - 2.0) + s * y, -s * (x - 2.0) + c * y] for x, y in world])
+    assert length_of(back) < RESUME_PATH_M < float(np.max(np.linalg.norm(back, axis=1)))
+    out = step(controller, 41, line(41, back, "open", velocity=(0.0, 0.0), odom=(2.0, 0.0, yaw)))
+    assert out.mode is Mode.END_SEARCH
 
 
 def test_path_policy_over_the_end_does_not_resume_on_a_path_folded_to_and_fro() -> None:
