@@ -226,6 +226,7 @@ def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None =
     # Where two legs of the line lie side by side (a sharp hairpin's vertex) the paint is wider than the line: the
     # line's own width is the lower quartile of the skeleton's distance to the edge, off the view's border (which cuts).
     inner = skel & view.seen_at_cells(BORDER_TRIM_CELLS)[row0:row1, col0:col1]
+    inner = _off_skeleton_ends(inner, skel & (neighbours == 1), distance)
     stripe_m = 2.0 * lower_quartile(distance[inner]) * view.cell_m if inner.any() else width_m
     fold_half_width = 0.5 * (line_width_m if line_width_m else stripe_m)
     graph = _prune(chains, nodes, params, view, spur_m, fold_half_width)
@@ -274,6 +275,22 @@ def _without_cut_slivers(chains: list[Chain], view: BirdsEye, spur_m: float) -> 
                 <= 2.0 * view.cell_m:
             dropped.add(i)
     return [chain for i, chain in enumerate(chains) if i not in dropped]
+
+
+def _off_skeleton_ends(inner: np.ndarray, ends: np.ndarray, distance: np.ndarray) -> np.ndarray:
+    """The skeleton cells ``inner`` less those within the paint's half-width (the median distance to its edge, in
+    cells) of a skeleton end ``ends``: there the skeleton runs into a square end and its distance to the edge falls
+    to nothing. Over a long line that is a small share of the skeleton; over a short dash, the only paint in view
+    taking off, a third of it (a 8.5 cm dash measured 6.2 cm wide and its end passed for a hairpin's fold).
+    Unchanged when too little would be left."""
+    if not ends.any() or not inner.any():
+        return inner
+    reach = int(round(float(np.median(distance[inner]))))
+    if reach < 1:
+        return inner
+    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
+    body = inner & (cv2.dilate(ends.astype(np.uint8), disk) == 0)
+    return body if np.count_nonzero(body) >= 2 * reach else inner
 
 
 # Neighbour order for walking a chain: the four edge neighbours first, then the diagonals (a staircase would

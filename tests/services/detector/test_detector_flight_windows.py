@@ -53,3 +53,17 @@ def test_a_curve_leaving_by_the_side_border_does_not_double_back() -> None:
         assert lengths.sum() <= MAX_PATH_M, f"frame {i}: a path of {lengths.sum():.2f} m"
         assert len(cos) == 0 or cos.min() >= MIN_STEP_COS, f"frame {i}: the path turns back ({cos.min():.2f})"
         assert end != "end", f"frame {i}: end"
+
+
+def test_taking_off_over_a_dash_the_path_runs_on_along_the_dashes() -> None:
+    """Taking off over the start of a dash, the camera sees that dash and the next: the path runs on along them.
+    It doubled back at the first dash's end, whose width was measured short (the end passed for a hairpin's fold),
+    and the memory kept that way: the vehicle turned round and flew the dashed loop backwards."""
+    frames = replay("dashed-loop-s17-v0.5-f30.npz")
+    for i, (path, _, _) in enumerate(frames):
+        if len(path) < 2:
+            continue  # below the floor path's height: no path
+        away = np.linalg.norm(path, axis=1)
+        assert away[-1] >= away.max() - 0.01, f"frame {i}: the path comes back to {away[-1]:.2f} m from {away.max():.2f}"
+    lengths = [float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) for path, _, _ in frames[15:]]
+    assert min(lengths) >= 0.4, f"frames {[15 + i for i, m in enumerate(lengths) if m < 0.4]}: a path under 0.4 m"

@@ -53,7 +53,9 @@ def test_a_branch_that_meets_a_dashed_route_in_a_gap_is_a_branching_point(scene_
         if plan == ("straight",):
             for k, path in enumerate(paths):
                 assert path is not None and np.all(distances(path, route) <= 0.03), f"frame {k}: off the route"
-            assert paths[-1][:, 0].max() >= 1.0, "the path goes on straight past the branch"
+            # On across the gap after the branch (0.45-0.60) to the next dash's end at 0.85; the one beyond shows
+            # only as a sliver at the view's border, which is trimmed.
+            assert paths[-1][:, 0].max() >= 0.8, "the path goes on straight past the branch"
         else:
             tail = paths[-1][paths[-1][:, 1] < -0.15]
             assert len(tail) >= 3 and np.all(distances(tail, branch) <= ON_PAINT_M)
