@@ -221,30 +221,85 @@ class BirdsEye:
         """(R + 1, C + 1) int32 summed-area table of ``seen``: [r, c] counts the seen cells above and left of (r, c)."""
         return cv2.integral(self.seen.astype(np.uint8), sdepth=cv2.CV_32S)
 
-    def seen_at_cells(self, margin_cells: int) -> np.ndarray:
-        """(R, C) bool: the cells at least ``margin_cells`` inside the view (``seen_at`` for every cell at once)."""
+    def seen_at_cells(self, margin_cells: int, window: tuple[int, int, int, int] | None = None) -> np.ndarray:
+        """(R, C) bool: the cells at least ``margin_cells`` inside the view (``seen_at`` for every cell at once); with
+        a ``window`` (row0, row1, col0, col1), only its cells (the same as that slice of the whole answer)."""
         m = margin_cells
-        if not m:
-            return self.seen
         rows, cols = self.seen.shape
-        result = np.zeros((rows, cols), bool)
-        if rows > 2 * m and cols > 2 * m:
+        row0, row1, col0, col1 = (0, rows, 0, cols) if window is None else window
+        if not m:
+            return self.seen[row0:row1, col0:col1]
+        result = np.zeros((row1 - row0, col1 - col0), bool)
+        # The cells whose whole box lies on the grid: rows m .. rows - m - 1, cols likewise (clipped to the window).
+        r0, r1, c0, c1 = max(row0, m), min(row1, rows - m), max(col0, m), min(col1, cols - m)
+        if r1 > r0 and c1 > c0:
             table, k = self._seen_sums, 2 * m + 1
-            count = table[k:, k:] - table[:-k, k:] - table[k:, :-k] + table[:-k, :-k]
-            result[m:rows - m, m:cols - m] = count == k * k
+            # Box of cell (r, c): table rows r - m .. r + m + 1, columns likewise.
+            top, bottom, left, right = r0 - m, r1 - m, c0 - m, c1 - m
+            count = (table[top + k:bottom + k, left + k:right + k] - table[top:bottom, left + k:right + k]
+                     - table[top + k:bottom + k, left:right] + table[top:bottom, left:right])
+            result[r0 - row0:r1 - row0, c0 - col0:c1 - col0] = count == k * k
         return result
+
+    @functools.cached_property
+    def paint_bounds(self) -> tuple[int, int, int, int] | None:
+        """(first row, last row + 1, first col, last col + 1) of the paint's bounding box, or None without paint."""
+        rows = np.flatnonzero(self.paint.any(axis=1))
+        if len(rows) == 0:
+            return None
+        cols = np.flatnonzero(self.paint.any(axis=0))
+        return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+
+    def paint_window(self, margin_cells: int) -> tuple[int, int, int, int] | None:
+        """(row0, row1, col0, col1): the paint's bounding box grown by ``margin_cells`` (clipped to the grid), its
+        first row and column even; None without paint. Work that reaches no further than the margin (a morphology,
+        a distance transform inside the paint) gives on this window what it gives on the whole grid; the even offsets
+        keep OpenCV's 2x2-block labelling scan in step with the whole grid's (the same labels, in the same order)."""
+        bounds = self.paint_bounds
+        if bounds is None:
+            return None
+        rows, cols = self.paint.shape
+        row0, col0 = max(bounds[0] - margin_cells, 0), max(bounds[2] - margin_cells, 0)
+        return (row0 - row0 % 2, min(bounds[1] + margin_cells, rows), col0 - col0 % 2,
+                min(bounds[3] + margin_cells, cols))
 
     @functools.cached_property
     def paint_distance_m(self) -> np.ndarray:
         """(R, C) float32: each paint cell's distance to the nearest cell without paint (m; 0 off the paint)."""
-        return cv2.distanceTransform(self.paint.astype(np.uint8), cv2.DIST_L2, 5) * np.float32(self.cell_m)
+        distance = np.zeros(self.paint.shape, np.float32)
+        if self._paint_distance_window is not None:
+            (row0, row1, col0, col1), inside = self._paint_distance_window
+            distance[row0:row1, col0:col1] = inside
+        return distance
 
     @functools.cached_property
     def paint_distance_max3_m(self) -> np.ndarray:
         """(R + 2, C + 2) float32: the largest ``paint_distance_m`` in each cell's 3 x 3 neighbourhood, on the grid
         padded by one cell (cell (r, c) at [r + 1, c + 1]; off the grid counts as 0, as off the paint)."""
-        padded = np.pad(self.paint_distance_m, 1)
-        return cv2.dilate(padded, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        rows, cols = self.paint.shape
+        largest = np.zeros((rows + 2, cols + 2), np.float32)
+        if self._paint_distance_window is not None:
+            # On the paint's window padded by one cell (as the whole grid is): beyond it all is bare floor.
+            (row0, row1, col0, col1), inside = self._paint_distance_window
+            largest[row0:row1 + 2, col0:col1 + 2] = cv2.dilate(np.pad(inside, 1), np.ones((3, 3), np.uint8),
+                                                               borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        return largest
+
+    @functools.cached_property
+    def _paint_distance_window(self) -> tuple[tuple[int, int, int, int], np.ndarray] | None:
+        """(window, ``paint_distance_m`` on it) for a window of the grid that holds all the paint with a bare margin
+        (None without paint): the whole grid's distances there, for a fraction of the cells."""
+        window = self.paint_window(DISTANCE_MARGIN_CELLS)
+        if window is None:
+            return None
+        row0, row1, col0, col1 = window
+        paint = self.paint[row0:row1, col0:col1].astype(np.uint8)
+        return window, cv2.distanceTransform(paint, cv2.DIST_L2, 5) * np.float32(self.cell_m)
+
+
+# The 5 x 5 distance transform reaches two cells: with that bare margin round the paint (the grid's own edge aside)
+# its distances inside the paint are those on the whole grid.
+DISTANCE_MARGIN_CELLS = 2
 
 
 @functools.lru_cache(maxsize=8)

@@ -171,26 +171,13 @@ def skeleton(paint: np.ndarray) -> np.ndarray:
     return skeletonize(closed.astype(bool))
 
 
-def _paint_window(paint: np.ndarray, margin: int) -> tuple[int, int, int, int] | None:
-    """(row0, row1, col0, col1): the paint's bounding box grown by ``margin`` cells (clipped to the grid), its
-    first row and column even; None without paint."""
-    rows = np.flatnonzero(paint.any(axis=1))
-    if len(rows) == 0:
-        return None
-    cols = np.flatnonzero(paint.any(axis=0))
-    # Even offsets keep OpenCV's 2x2-block labelling scan in step with the whole grid's: the same node numbers.
-    row0, col0 = max(int(rows[0]) - margin, 0), max(int(cols[0]) - margin, 0)
-    row0, col0 = row0 - row0 % 2, col0 - col0 % 2
-    return row0, min(int(rows[-1]) + margin + 1, paint.shape[0]), col0, min(int(cols[-1]) + margin + 1, paint.shape[1])
-
-
 def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None = None) -> Graph:
     """The skeleton graph of the view's paint, spurs dropped (not a fold's stripe: ``line_width_m``, the line's
     width where known better than from this frame alone, tells a fold from a spur)."""
     radius = max(1, int(round(params.cluster_m / view.cell_m / 2)))
     # Everything below is local (a closing, a 3x3 thinning, a dilation by ``radius``, distances inside the paint):
     # on the paint's bounding box with a bare margin wider than all of them it is the same as on the whole grid.
-    window = _paint_window(view.paint, radius + 3)
+    window = view.paint_window(radius + 3)
     if window is None:
         return Graph([], np.zeros((0, 2)), [])
     row0, row1, col0, col1 = window
@@ -225,7 +212,7 @@ def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None =
     chains = _without_cut_slivers(chains, view, spur_m)
     # Where two legs of the line lie side by side (a sharp hairpin's vertex) the paint is wider than the line: the
     # line's own width is the lower quartile of the skeleton's distance to the edge, off the view's border (which cuts).
-    inner = skel & view.seen_at_cells(BORDER_TRIM_CELLS)[row0:row1, col0:col1]
+    inner = skel & view.seen_at_cells(BORDER_TRIM_CELLS, window)
     stripe_m = 2.0 * lower_quartile(distance[inner]) * view.cell_m if inner.any() else width_m
     fold_half_width = 0.5 * (line_width_m if line_width_m else stripe_m)
     graph = _prune(chains, nodes, params, view, spur_m, fold_half_width)
@@ -467,7 +454,7 @@ def _join_gaps(view: BirdsEye, graph: Graph, params: PathParams, reach_m: float,
     of a chain, which becomes a node. So a junction that the dashes' gaps cut apart is one node again, with a way
     to each piece of paint around it."""
     chains = graph.chains
-    if not chains or _pieces(view).max() <= 1:
+    if not chains or _pieces(view)[0] <= 2:
         return graph  # one piece of paint: no gap in it
     sources = []  # (chain, at_start, its points toward that end, where it ends: the chain's end or the node)
     for index, chain in enumerate(chains):
@@ -539,11 +526,22 @@ def _joined(view: BirdsEye, graph: Graph, sources: list, params: PathParams, rea
 
 
 @functools.lru_cache(maxsize=2)
-def _pieces(view: BirdsEye) -> np.ndarray:
-    """(R, C) int32: the labels of the pieces of paint the skeleton sees (after its one-cell closing, which joins
-    pieces a cell apart; 0 = no paint)."""
-    closed = cv2.morphologyEx(view.paint.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
-    return cv2.connectedComponents(closed, connectivity=8)[1]
+def _pieces(view: BirdsEye) -> tuple[int, np.ndarray]:
+    """(count, (R, C) int32 labels) of the pieces of paint the skeleton sees (after its one-cell closing, which joins
+    pieces a cell apart; 0 = no paint; count includes it)."""
+    labels = np.zeros(view.paint.shape, np.int32)
+    window = view.paint_window(PIECES_MARGIN_CELLS)
+    if window is None:
+        return 1, labels
+    # On the paint's window (its even offsets keep the labels the whole grid's): beyond it there is no paint.
+    row0, row1, col0, col1 = window
+    closed = cv2.morphologyEx(view.paint[row0:row1, col0:col1].astype(np.uint8), cv2.MORPH_CLOSE,
+                              np.ones((3, 3), np.uint8))
+    count, labels[row0:row1, col0:col1] = cv2.connectedComponents(closed, connectivity=8)
+    return count, labels
+
+
+PIECES_MARGIN_CELLS = 2  # the closing's dilation reaches a cell beyond the paint, its erosion one more
 
 
 def _skeleton_labels(view: BirdsEye, graph: Graph) -> tuple[list[int], list[int]]:
@@ -565,7 +563,7 @@ def _piece_label(view: BirdsEye, point: np.ndarray) -> int:
 def _piece_labels(view: BirdsEye, points: np.ndarray) -> np.ndarray:
     """(N,) the label of the piece of paint (``_pieces``) at each of the (N, 2) points, or at the first of its four
     neighbour cells that has one (a smoothed skeleton point may lie a cell off the paint); 0 for none."""
-    labels = _pieces(view)
+    labels = _pieces(view)[1]
     cells = np.rint(view.to_cells(points)).astype(int)
     rows, cols = labels.shape
     result = np.zeros(len(points), np.int64)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -113,6 +114,42 @@ def test_largest_paint_distance_around_each_cell_is_the_3x3_maximum() -> None:
             for c in range(cols + 2):
                 expected[r, c] = distance[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2].max()
         assert np.array_equal(view.paint_distance_max3_m, expected)
+
+
+def random_patch_view(rng: np.random.Generator) -> floor.BirdsEye:
+    """A grid of 3-60 cells a side with random paint in a random box of it (at the grid's edge too) and a random
+    seen mask."""
+    rows, cols = (int(n) for n in rng.integers(3, 60, 2))
+    paint = np.zeros((rows, cols), bool)
+    r0, c0 = int(rng.integers(0, rows)), int(rng.integers(0, cols))
+    r1, c1 = int(rng.integers(r0, rows + 1)), int(rng.integers(c0, cols + 1))
+    paint[r0:r1, c0:c1] = rng.random((r1 - r0, c1 - c0)) < rng.uniform(0.3, 1.0)
+    return floor.BirdsEye(paint, rng.random((rows, cols)) < 0.9, 1.0, 0.5, 0.01)
+
+
+def test_paint_distances_on_the_paints_window_are_the_whole_grids() -> None:
+    # The distances are computed on the paint's bounding box with a bare margin: the same as on the whole grid.
+    rng = np.random.default_rng(11)
+    for _ in range(1000):
+        view = random_patch_view(rng)
+        whole = cv2.distanceTransform(view.paint.astype(np.uint8), cv2.DIST_L2, 5) * np.float32(view.cell_m)
+        assert np.array_equal(view.paint_distance_m, whole)
+        largest = cv2.dilate(np.pad(whole, 1), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                             borderValue=0)
+        assert np.array_equal(view.paint_distance_max3_m, largest)
+
+
+def test_seen_at_cells_on_a_window_is_that_slice_of_the_whole_answer() -> None:
+    rng = np.random.default_rng(12)
+    for _ in range(500):
+        view = random_patch_view(rng)
+        rows, cols = view.seen.shape
+        row0, col0 = int(rng.integers(0, rows)), int(rng.integers(0, cols))
+        window = (row0, int(rng.integers(row0, rows + 1)), col0, int(rng.integers(col0, cols + 1)))
+        for margin in (0, 1, 3, 6):
+            whole = view.seen_at_cells(margin)
+            assert np.array_equal(view.seen_at_cells(margin, window),
+                                  whole[window[0]:window[1], window[2]:window[3]])
 
 
 def test_seen_at_with_a_margin_per_point_is_seen_at_with_each_margin() -> None:

@@ -7,13 +7,14 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import cv2
 import numpy as np
 import pytest
 
 from common.track import Route
 from services.detector import floor
 from services.detector.floor import BirdsEye
-from services.detector.path import BORDER_TRIM_CELLS, FREE, _radius_along, build_graph, lower_quartile
+from services.detector.path import BORDER_TRIM_CELLS, FREE, _pieces, _radius_along, build_graph, lower_quartile
 from services.detector.pipeline import Capture, LineDetector
 from services.detector.settings import DetectorSettings
 
@@ -258,6 +259,21 @@ def test_lower_quartile_is_numpys_to_the_bit() -> None:
             if rng.random() < 0.3:
                 values = (np.round(values * 400) / 400).astype(dtype)  # ties, as on a grid's distances
             assert lower_quartile(values) == float(np.quantile(values, 0.25))
+
+
+def test_pieces_on_the_paints_window_are_the_whole_grids_labels() -> None:
+    # _pieces labels the closed paint on its bounding box (even offsets): the whole grid's labels, in its order.
+    rng = np.random.default_rng(5)
+    for _ in range(1000):
+        rows, cols = (int(n) for n in rng.integers(3, 60, 2))
+        paint = np.zeros((rows, cols), bool)
+        r0, c0 = int(rng.integers(0, rows)), int(rng.integers(0, cols))
+        r1, c1 = int(rng.integers(r0, rows + 1)), int(rng.integers(c0, cols + 1))
+        paint[r0:r1, c0:c1] = rng.random((r1 - r0, c1 - c0)) < rng.uniform(0.1, 0.9)
+        closed = cv2.morphologyEx(paint.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+        count, labels = cv2.connectedComponents(closed, connectivity=8)
+        got_count, got_labels = _pieces(BirdsEye(paint, np.ones_like(paint), 0.3, 0.2, 0.01))
+        assert got_count == count and np.array_equal(got_labels, labels)
 
 
 def test_radius_along_takes_the_widest_paint_next_to_each_point() -> None:
