@@ -75,6 +75,30 @@ def step_vectors(points: np.ndarray) -> np.ndarray:
     return points[1:] - points[:-1]
 
 
+def arc_lengths(points: np.ndarray) -> np.ndarray:
+    """(N, 2) polyline -> (N,) distance along it from its first point to each point (0 first)."""
+    along = np.empty(max(len(points), 1))  # [0.0] for no points too
+    along[0] = 0.0
+    np.cumsum(norms(step_vectors(points)), out=along[1:])
+    return along
+
+
+def vector_length(vector: np.ndarray) -> float:
+    """The length of a (2,) vector: the value of np.linalg.norm(vector), with less overhead per call."""
+    x, y = vector.tolist()
+    return math.sqrt(x * x + y * y)
+
+
+def row_gradient(points: np.ndarray) -> np.ndarray:
+    """(N, 2), N >= 2 -> (N, 2): the values of np.gradient(points, axis=0) (central differences inside, one-sided at
+    the ends), with less overhead per call."""
+    gradient = np.empty_like(points)
+    gradient[1:-1] = (points[2:] - points[:-2]) / 2.0
+    gradient[0] = points[1] - points[0]
+    gradient[-1] = points[-1] - points[-2]
+    return gradient
+
+
 @dataclass(frozen=True)
 class PathParams:
     """gap_m: longest gap in the paint that is bridged; spur_m: freely ending skeleton chains shorter than this are
@@ -110,7 +134,7 @@ class Chain:
     @functools.cached_property
     def tangents(self) -> tuple[np.ndarray, np.ndarray]:
         """((N, 2) tangents (np.gradient along the chain), (N,) their lengths, at least 1e-9); N >= 2."""
-        tangents = np.gradient(self.points, axis=0)
+        tangents = row_gradient(self.points)
         return tangents, np.maximum(norms(tangents), 1e-9)
 
 
@@ -595,13 +619,13 @@ def _gap_join(view: BirdsEye, graph: Graph, params: PathParams, index: int, at_s
         return None
     target = graph.nodes[best[1]] if best[0] == "node" else graph.chains[best[1]].points[
         best[2] if best[0] == "point" else (0 if best[2] else -1)]
-    return _GapJoin(index, at_start, best, frozenset((own, label)), float(np.linalg.norm(target - end)))
+    return _GapJoin(index, at_start, best, frozenset((own, label)), vector_length(target - end))
 
 
 def _last_stretch(points: np.ndarray, length_m: float) -> np.ndarray:
     """The points of a polyline within ``length_m`` (along it) of its last point."""
     back = points[::-1]
-    along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(back)))])
+    along = arc_lengths(back)
     return back[along <= length_m]
 
 
@@ -744,15 +768,15 @@ def _near_end(graph: Graph, index: int, k: int, within_m: float, free_within_m: 
     join would leave behind it is a dash's end bent by the skeleton, not a way), else the point itself."""
     chain = graph.chains[index]
     point = chain.points[k]
-    near = [(float(np.linalg.norm(position - point)), node) for node, position in enumerate(graph.nodes)
+    near = [(vector_length(position - point), node) for node, position in enumerate(graph.nodes)
             if node_label[node] == label and graph.node_chains[node]]
     if near and min(near)[0] <= within_m:
         return ("node", min(near)[1])
-    along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(chain.points)))])
-    to_source = float(np.linalg.norm(point - source))
+    along = arc_lengths(chain.points)
+    to_source = vector_length(point - source)
     for at_start, left in sorted(((True, along[k]), (False, along[-1] - along[k])), key=lambda side: side[1]):
         end = chain.start if at_start else chain.end
-        behind = end == FREE and float(np.linalg.norm(chain.points[0 if at_start else -1] - source)) < to_source
+        behind = end == FREE and vector_length(chain.points[0 if at_start else -1] - source) < to_source
         if left <= (free_within_m if behind else within_m) or k in (0, len(chain.points) - 1):
             if end != FREE and len(graph.node_chains[end]) != 1:
                 return ("node", end)
@@ -787,7 +811,7 @@ def _with_joins(view: BirdsEye, graph: Graph, joins: list[_GapJoin], within_m: f
         _, index, k = target
         at_chain = splits.setdefault(index, {})
         points = graph.chains[index].points
-        along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(points)))])
+        along = arc_lengths(points)
         for other, node in at_chain.items():
             if abs(along[other] - along[k]) <= within_m:
                 return node  # two joins onto one junction (a crossing's arms from both sides): one node
@@ -829,7 +853,7 @@ def _with_joins(view: BirdsEye, graph: Graph, joins: list[_GapJoin], within_m: f
 
 def _straight(a: np.ndarray, b: np.ndarray, step_m: float) -> np.ndarray:
     """(N, 2): the segment from ``a`` to ``b`` with a point about every ``step_m`` (both ends, N >= 2)."""
-    count = max(1, int(math.ceil(float(np.linalg.norm(b - a)) / step_m)))
+    count = max(1, int(math.ceil(vector_length(b - a) / step_m)))
     return a + (np.arange(count + 1) / count)[:, None] * (b - a)
 
 
@@ -841,8 +865,7 @@ def _heading(points: np.ndarray, at_end: bool, reach_m: float) -> float:
     """Direction of travel (rad) along a polyline, measured over about ``reach_m``: arriving at its last point
     (``at_end``), or leaving its first."""
     pts = points[::-1] if at_end else points
-    steps = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-    along = np.concatenate([[0.0], np.cumsum(steps)])
+    along = arc_lengths(pts)
     k = min(max(int(np.searchsorted(along, reach_m)), 1), len(pts) - 1)
     delta = pts[0] - pts[k] if at_end else pts[k] - pts[0]
     return math.atan2(delta[1], delta[0])
@@ -852,7 +875,7 @@ def _end_heading(points: np.ndarray, half_width: float) -> float:
     """Direction (rad) a polyline arrives at its last point in, over GAP_HEADING_M before its last ``half_width``
     (where a skeleton bends into a square end's corner), or as much of that as it has."""
     back = points[::-1]
-    along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(back)))])
+    along = arc_lengths(back)
     near = min(int(np.searchsorted(along, half_width)), len(back) - 2) if along[-1] > half_width + 0.03 else 0
     far = max(min(int(np.searchsorted(along, along[near] + GAP_HEADING_M)), len(back) - 1), near + 1)
     delta = back[near] - back[far]
@@ -930,13 +953,13 @@ def _enter(graph: Graph, index: int, k: int, direction: float) -> tuple[np.ndarr
             # Entered at the chain's last point: a way on only through the node there (the chain under the vehicle
             # may end right ahead of it, where a hairpin's legs meet), judged by the direction to that node.
             delta = graph.nodes[end] - points[0] if end != FREE else np.zeros(2)
-            match = float(delta @ unit / np.linalg.norm(delta)) if np.linalg.norm(delta) > 1e-3 else -2.0
+            match = float(delta @ unit / vector_length(delta)) if vector_length(delta) > 1e-3 else -2.0
             options.append((points, end, match))
             continue
-        steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+        steps = norms(step_vectors(points))
         j = min(int(np.searchsorted(np.cumsum(steps), 0.1)) + 1, len(points) - 1)
         delta = points[j] - points[0]
-        options.append((points, end, float(delta @ unit / max(np.linalg.norm(delta), 1e-9))))
+        options.append((points, end, float(delta @ unit / max(vector_length(delta), 1e-9))))
     return max(options, key=lambda option: option[2])
 
 
@@ -953,7 +976,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
     start_point = graph.chains[index].points[k]
     near_node = False
     for position, chains in zip(graph.nodes, graph.node_chains):
-        if np.linalg.norm(position - start_point) >= params.cluster_m + 0.04:
+        if vector_length(position - start_point) >= params.cluster_m + 0.04:
             continue
         if len(chains) >= 3:
             # Right at a branching point every branch is as near: no start here (the caller starts further on,
@@ -1045,7 +1068,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
                 back = _heading(loop, at_end=True, reach_m=0.1)
                 end_kind = "open" if _runs_out_of_view(view, loop[-1], back, params.gap_m) else "end"
                 break
-        if np.linalg.norm(painted_end - end_point) > 1e-6:
+        if vector_length(painted_end - end_point) > 1e-6:
             pieces.append(painted_end[None, :])
         jump = _bridge(view, graph, painted_end, incoming, visited, params)
         if jump is None:
@@ -1059,7 +1082,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
             # meeting the bar in a dash of its own): on to the junction, not back across the gap by a join there.
             node = inner[1]
             pieces.append(graph.nodes[node][None, :])
-            total += float(np.linalg.norm(graph.nodes[node] - painted_end))
+            total += vector_length(graph.nodes[node] - painted_end)
             back = np.array([-math.cos(incoming), -math.sin(incoming)])
             for way, at_start in graph.node_chains[node]:
                 way_points = _oriented(graph.chains[way], at_start)
@@ -1100,7 +1123,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
                 points, exit_end = sides[0][:2]
         chain_now, chain_piece, entry_node = c, len(pieces), FREE
         pieces.append(points)
-        total += _length(points) + float(np.linalg.norm(points[0] - painted_end))
+        total += _length(points) + vector_length(points[0] - painted_end)
     points = unfold(_dedupe(np.vstack(pieces)))
     if end_kind == "open":
         points = _trim_at_border(view, points)
@@ -1151,7 +1174,7 @@ def _runs_along(points: np.ndarray, hint: np.ndarray) -> bool:
     hint_length = _length(hint)
     if len(hint) < 2 or hint_length < 0.05:
         return True
-    along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(points)))])
+    along = arc_lengths(points)
     probe = points[along <= min(HINT_CHECK_M, hint_length)]
     start, vec = hint[:-1], step_vectors(hint)
     lengths2 = np.maximum(np.einsum("ij,ij->i", vec, vec), 1e-12)
@@ -1188,7 +1211,7 @@ def _wedge(view: BirdsEye, points: np.ndarray, tip: np.ndarray, half_width: floa
     line (half their centrelines' separation, m), when the paint there is a wedge narrowing to the tip: two legs
     side by side meeting at a sharp hairpin's vertex; None when it is a single stripe (an end, a gap)."""
     full = np.vstack([points, tip[None, :]])
-    to_tip = np.concatenate([np.cumsum(np.linalg.norm(np.diff(full, axis=0), axis=1)[::-1])[::-1], [0.0]])[:-1]
+    to_tip = np.concatenate([np.cumsum(norms(step_vectors(full))[::-1])[::-1], [0.0]])[:-1]
     probe = (to_tip >= FOLD_PROBE_M[0]) & (to_tip <= FOLD_PROBE_M[1])
     if not probe.any():
         return None
@@ -1210,7 +1233,7 @@ def _wedge(view: BirdsEye, points: np.ndarray, tip: np.ndarray, half_width: floa
 
 def _toward(points: np.ndarray, tip: np.ndarray) -> np.ndarray:
     """The polyline oriented so that it ends at its end nearer ``tip``."""
-    return points if np.linalg.norm(points[-1] - tip) <= np.linalg.norm(points[0] - tip) else points[::-1]
+    return points if vector_length(points[-1] - tip) <= vector_length(points[0] - tip) else points[::-1]
 
 
 def _is_fold_stub(view: BirdsEye, graph: Graph, way: tuple[int, bool], half_width: float, params: PathParams) -> bool:
@@ -1245,9 +1268,9 @@ def _fold(view: BirdsEye, graph: Graph, chain_index: int, walked: np.ndarray, ti
 
     def leg(points: np.ndarray, side: int) -> np.ndarray:
         # The leg's centreline: half the line's width in from the paint's edge on its side.
-        tangents = np.gradient(points, axis=0)
+        tangents = row_gradient(points)
         normals = np.column_stack([-tangents[:, 1], tangents[:, 0]])
-        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-9)
+        normals /= np.maximum(norms(normals), 1e-9)[:, None]
         edge = _edge_distance(view, points, side * normals)
         return points + side * np.clip(edge - half_width, 0.0, None)[:, None] * normals
 
@@ -1266,12 +1289,12 @@ def _fold(view: BirdsEye, graph: Graph, chain_index: int, walked: np.ndarray, ti
         # Both judged on the whole stripe, the part behind the start too.
         origin = np.zeros(2)
         whole = {side: leg(chain, side) for side in (1, -1)}
-        gaps = {side: float(np.min(np.linalg.norm(points - origin, axis=1))) for side, points in whole.items()}
+        gaps = {side: float(np.min(norms(points - origin))) for side, points in whole.items()}
         near_side = 0
         if abs(gaps[1] - gaps[-1]) >= 0.005:
             near_side = 1 if gaps[1] < gaps[-1] else -1
         else:
-            k = int(np.argmin(np.linalg.norm(chain - origin, axis=1)))
+            k = int(np.argmin(norms(chain - origin)))
             turns = {}
             for side, points in whole.items():
                 j = min(k + 3, len(points) - 1)
@@ -1296,18 +1319,18 @@ def _back_side_from_memory(chain: np.ndarray, tip: np.ndarray, hint: np.ndarray 
     at least), or 0."""
     if hint is None or len(hint) < 3:
         return 0
-    k = int(np.argmin(np.linalg.norm(hint - tip, axis=1)))
+    k = int(np.argmin(norms(hint - tip)))
     after = hint[k:]
-    if len(after) < 2 or _length(after) < 0.15 or float(np.linalg.norm(hint[k] - tip)) > 0.1:
+    if len(after) < 2 or _length(after) < 0.15 or vector_length(hint[k] - tip) > 0.1:
         return 0
-    start, vec = after[:-1], np.diff(after, axis=0)
+    start, vec = after[:-1], step_vectors(after)
     lengths2 = np.maximum(np.einsum("ij,ij->i", vec, vec), 1e-12)
 
     def gap(point: np.ndarray) -> float:
         t = np.clip(np.einsum("ij,ij->i", point - start, vec) / lengths2, 0.0, 1.0)
-        return float(np.min(np.linalg.norm(start + t[:, None] * vec - point, axis=1)))
+        return float(np.min(norms(start + t[:, None] * vec - point)))
 
-    to_tip = np.linalg.norm(chain - tip, axis=1)
+    to_tip = norms(chain - tip)
     gaps = {}
     for side, points in legs.items():
         far = points[to_tip >= 0.08]
@@ -1322,10 +1345,10 @@ def _back_side_from_memory(chain: np.ndarray, tip: np.ndarray, hint: np.ndarray 
 def _fold_axis(chain: np.ndarray, tip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(unit direction toward the tip, its left normal) of a fold's stripe (``chain`` ending near ``tip``), over its
     last 20 cm."""
-    to_tip = np.cumsum(np.linalg.norm(np.diff(np.vstack([chain, tip[None, :]]), axis=0), axis=1)[::-1])[::-1]
+    to_tip = np.cumsum(norms(step_vectors(np.vstack([chain, tip[None, :]])))[::-1])[::-1]
     far = int(np.argmin(np.abs(to_tip - min(0.2, float(to_tip[0])))))
     axis = tip - chain[far]
-    axis = axis / max(float(np.linalg.norm(axis)), 1e-9)
+    axis = axis / max(vector_length(axis), 1e-9)
     return axis, np.array([-axis[1], axis[0]])
 
 
@@ -1362,17 +1385,17 @@ def _way_along(graph: Graph, ways: list[tuple[int, bool]], hint: np.ndarray) -> 
     """Of the ways out of a node, the one whose first 15 cm run nearest the polyline ``hint`` (by 1 cm at least)."""
     if len(hint) < 2:
         return None
-    start, vec = hint[:-1], np.diff(hint, axis=0)
+    start, vec = hint[:-1], step_vectors(hint)
     lengths2 = np.maximum(np.einsum("ij,ij->i", vec, vec), 1e-12)
 
     def gap(point: np.ndarray) -> float:
         t = np.clip(np.einsum("ij,ij->i", point - start, vec) / lengths2, 0.0, 1.0)
-        return float(np.min(np.linalg.norm(start + t[:, None] * vec - point, axis=1)))
+        return float(np.min(norms(start + t[:, None] * vec - point)))
 
     scored = []
     for c, at_start in ways:
         points = _oriented(graph.chains[c], at_start)
-        along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+        along = arc_lengths(points)
         near = points[(along >= 0.05) & (along <= 0.15)]
         if len(near):
             scored.append((float(np.mean([gap(p) for p in near])), (c, at_start)))
@@ -1391,7 +1414,7 @@ def _way_on_side(graph: Graph, node: int, ways: list[tuple[int, bool]],
     best, best_offset = None, 0.0
     for c, at_start in ways:
         points = _oriented(graph.chains[c], at_start)
-        along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+        along = arc_lengths(points)
         probe = points[min(int(np.searchsorted(along, 0.1)), len(points) - 1)]
         offset = side * float((probe - tip) @ normal)
         if offset > best_offset:
@@ -1454,8 +1477,7 @@ def _branch(view: BirdsEye, graph: Graph, chain_index: int, at_start: bool, inco
     chain = graph.chains[chain_index]
     points = _oriented(chain, at_start)
     length = chain.length_m
-    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    along = np.concatenate([[0.0], np.cumsum(steps)])
+    along = arc_lengths(points)
     # From a little way out of the node (the skeleton bends inside it) to branch_probe_m along the branch.
     near = min(int(np.searchsorted(along, 0.04)), len(points) - 2)
     far = max(min(int(np.searchsorted(along, params.branch_probe_m)), len(points) - 1), near + 1)
@@ -1565,6 +1587,6 @@ def _blob_along(view: BirdsEye, landing: np.ndarray, unit: np.ndarray) -> np.nda
     members = view.to_floor(np.argwhere(labels == label).astype(float))
     middle = members.mean(axis=0)
     far = middle + unit * max(float(np.max((members - middle) @ unit)), 0.0)
-    if np.linalg.norm(far - landing) < view.cell_m:
+    if vector_length(far - landing) < view.cell_m:
         far = landing + unit * view.cell_m
     return np.vstack([middle, far])

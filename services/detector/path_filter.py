@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from services.detector.path import arc_lengths
+
 NS_PER_S = 1_000_000_000
 
 
@@ -59,8 +61,7 @@ def measure(path: np.ndarray, fit_length_m: float) -> np.ndarray | None:
     """[offset, heading, curvature] of a path (N, 2) starting at its point nearest the vehicle, or None."""
     if len(path) < 3:
         return None
-    steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
-    along = np.concatenate([[0.0], np.cumsum(steps)])
+    along = arc_lengths(path)
     keep = along <= fit_length_m
     if np.count_nonzero(keep) < 3:
         keep[:3] = True

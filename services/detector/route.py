@@ -32,8 +32,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.detector.floor import BirdsEye, CapturePose
-from services.detector.path import (BranchingPoint, PathParams, Trace, build_graph, lower_quartile, norms, step_vectors,
-                                    trace, unfold)
+from services.detector.path import (BranchingPoint, PathParams, Trace, arc_lengths, build_graph, lower_quartile, norms,
+                                    step_vectors, trace, unfold, vector_length)
 
 log = logging.getLogger(__name__)
 
@@ -136,7 +136,7 @@ def resample(points: np.ndarray, spacing_m: float) -> np.ndarray:
     """(N, 2) polyline -> points every ``spacing_m`` along it (first and last kept)."""
     if len(points) < 2:
         return points.copy()
-    along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(points)))])
+    along = arc_lengths(points)
     if along[-1] <= 1e-9:
         return points[:1].copy()
     count = max(1, int(math.floor(along[-1] / spacing_m + 1e-9)))
@@ -152,7 +152,7 @@ def resample(points: np.ndarray, spacing_m: float) -> np.ndarray:
 def project(points: np.ndarray, point: np.ndarray) -> tuple[int, float, np.ndarray, float]:
     """(segment index, fraction along it, nearest point, distance) of ``point``'s projection on a polyline."""
     if len(points) == 1:
-        return 0, 0.0, points[0].copy(), float(np.linalg.norm(points[0] - point))
+        return 0, 0.0, points[0].copy(), vector_length(points[0] - point)
     start, vec = points[:-1], step_vectors(points)
     lengths2 = np.maximum(np.einsum("ij,ij->i", vec, vec), 1e-12)
     t = np.minimum(np.maximum(np.einsum("ij,ij->i", point - start, vec) / lengths2, 0.0), 1.0)
@@ -194,7 +194,7 @@ class BranchChooser:
         position = frame.to_world(point.position)[0]
         incoming = _wrap(point.incoming_rad + frame.yaw)
         for junction in self.junctions:
-            if (np.linalg.norm(junction.position - position) <= params.match_m
+            if (vector_length(junction.position - position) <= params.match_m
                     and abs(_wrap(junction.incoming_rad - incoming)) <= math.radians(params.match_deg)):
                 junction.seen_ns = stamp_ns
                 junction.position = 0.5 * (junction.position + position)  # follows small odometry drift
@@ -329,7 +329,7 @@ class RouteTracker:
         # The way along the memory at a station, over 5 cm either side of it on the whole remembered path (the part
         # behind the vehicle too): over the end of the route what is left ahead is a centimetre, whose direction
         # is noise (the end search then saw the route it had come along as a way on, and flew it back).
-        along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(remembered, axis=0), axis=1))])
+        along = arc_lengths(remembered)
         i, t, _, _ = project(remembered, np.zeros(2))
         here = along[i] + t * (along[i + 1] - along[i]) if len(remembered) > 1 else 0.0
         # A trace that says the paint ends where the remembered path goes on over paint the camera sees, and that
@@ -341,7 +341,7 @@ class RouteTracker:
             start = stations[k]
             station = here + 0.05 * k
             delta = _point_along(remembered, along, station + 0.05) - _point_along(remembered, along, station - 0.05)
-            direction = math.atan2(delta[1], delta[0]) if np.linalg.norm(delta) > 1e-9 else 0.0
+            direction = math.atan2(delta[1], delta[0]) if vector_length(delta) > 1e-9 else 0.0
             found = trace(view, graph, start, direction, self.path_params, choose, width, cut_at(ahead, start))
             if found is not None:
                 if k > 0:
@@ -397,7 +397,7 @@ FOLD_BACK_M = 0.15  # a remembered way on that comes back this far behind a trac
 
 
 def _length(points: np.ndarray) -> float:
-    return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1))) if len(points) > 1 else 0.0
+    return float(np.sum(norms(step_vectors(points)))) if len(points) > 1 else 0.0
 
 
 def _turns_back(points: np.ndarray, rest: np.ndarray) -> bool:
@@ -407,9 +407,9 @@ def _turns_back(points: np.ndarray, rest: np.ndarray) -> bool:
         return False
     tail = points[-min(len(points), 4):]
     heading = tail[-1] - tail[0]
-    if np.linalg.norm(heading) < 1e-6:
+    if vector_length(heading) < 1e-6:
         return False
-    heading = heading / np.linalg.norm(heading)
+    heading = heading / vector_length(heading)
     return bool(np.min((rest - points[-1]) @ heading) < -FOLD_BACK_M)
 
 
@@ -450,7 +450,7 @@ def _point_along(points: np.ndarray, along: np.ndarray, station: float) -> np.nd
 def _back(points: np.ndarray, end: np.ndarray, length_m: float) -> np.ndarray:
     """The last ``length_m`` of the polyline ``points`` + ``end``, without ``end`` itself."""
     full = np.vstack([points, end[None, :]])
-    steps = np.linalg.norm(np.diff(full, axis=0), axis=1)
+    steps = norms(step_vectors(full))
     from_end = np.concatenate([np.cumsum(steps[::-1])[::-1], [0.0]])
     keep = from_end <= length_m
     return full[keep][:-1]

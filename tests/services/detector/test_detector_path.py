@@ -14,7 +14,8 @@ import pytest
 from common.track import Route
 from services.detector import floor
 from services.detector.floor import BirdsEye
-from services.detector.path import BORDER_TRIM_CELLS, FREE, _pieces, _radius_along, build_graph, lower_quartile
+from services.detector.path import (BORDER_TRIM_CELLS, FREE, _pieces, _radius_along, arc_lengths, build_graph,
+                                    lower_quartile, norms, row_gradient, vector_length)
 from services.detector.pipeline import Capture, LineDetector
 from services.detector.settings import DetectorSettings
 
@@ -259,6 +260,21 @@ def test_lower_quartile_is_numpys_to_the_bit() -> None:
             if rng.random() < 0.3:
                 values = (np.round(values * 400) / 400).astype(dtype)  # ties, as on a grid's distances
             assert lower_quartile(values) == float(np.quantile(values, 0.25))
+
+
+def test_polyline_helpers_are_numpys_to_the_bit() -> None:
+    # The helpers that replace np.linalg.norm, np.diff + np.cumsum and np.gradient on small arrays give their values.
+    rng = np.random.default_rng(9)
+    for _ in range(3000):
+        points = rng.normal(size=(int(rng.integers(2, 120)), 2)) * rng.choice([1e-3, 1.0, 1e3])
+        if rng.random() < 0.5:
+            points = points[::-1]  # a reversed view, as the traces walk chains backwards
+        assert np.array_equal(norms(points), np.linalg.norm(points, axis=1))
+        assert np.array_equal(arc_lengths(points),
+                              np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))]))
+        assert np.array_equal(row_gradient(points), np.gradient(points, axis=0))
+        assert vector_length(points[0] - points[-1]) == float(np.linalg.norm(points[0] - points[-1]))
+    assert np.array_equal(arc_lengths(np.zeros((1, 2))), [0.0])
 
 
 def test_pieces_on_the_paints_window_are_the_whole_grids_labels() -> None:
