@@ -193,10 +193,20 @@ class BirdsEye:
         rc[:, 1] = (self.y_left_m - xy[:, 1]) / self.cell_m - 0.5
         return rc
 
+    def nearest_cells(self, points_xy: np.ndarray) -> np.ndarray:
+        """(N, 2) floor (x, y) m -> (N, 2) int (row, col) of the cells they lie in (``to_cells`` rounded)."""
+        rc = (self._top_left - np.asarray(points_xy, dtype=float).reshape(-1, 2)) / self.cell_m
+        rc -= 0.5
+        return np.rint(rc, out=rc).astype(int)
+
+    @functools.cached_property
+    def _top_left(self) -> np.ndarray:
+        return np.array([self.x_top_m, self.y_left_m])
+
     def seen_at(self, points_xy: np.ndarray, margin_cells: int | np.ndarray = 0) -> np.ndarray:
         """(N,) bool: the floor points lie in a seen cell at least ``margin_cells`` inside the view (every cell
         within ``margin_cells`` rows and columns of it is seen); ``margin_cells``: one for all, or (N,) int."""
-        cells = np.rint(self.to_cells(points_xy)).astype(int)
+        cells = self.nearest_cells(points_xy)
         rows, cols = self.seen.shape
         m = margin_cells
         inside = (cells[:, 0] >= m) & (cells[:, 0] < rows - m) & (cells[:, 1] >= m) & (cells[:, 1] < cols - m)

@@ -551,9 +551,11 @@ def _joined(view: BirdsEye, graph: Graph, sources: list, params: PathParams, rea
 
 @functools.lru_cache(maxsize=2)
 def _pieces(view: BirdsEye) -> tuple[int, np.ndarray]:
-    """(count, (R, C) int32 labels) of the pieces of paint the skeleton sees (after its one-cell closing, which joins
-    pieces a cell apart; 0 = no paint; count includes it)."""
-    labels = np.zeros(view.paint.shape, np.int32)
+    """(count, (R + 4, C + 4) int32 labels) of the pieces of paint the skeleton sees (after its one-cell closing,
+    which joins pieces a cell apart; 0 = no paint; count includes it), on the grid padded by two bare cells (cell
+    (r, c) at [r + 2, c + 2]: a cell off the grid by one has its neighbours in the array)."""
+    rows, cols = view.paint.shape
+    labels = np.zeros((rows + 2 * PIECES_PAD, cols + 2 * PIECES_PAD), np.int32)
     window = view.paint_window(PIECES_MARGIN_CELLS)
     if window is None:
         return 1, labels
@@ -561,21 +563,25 @@ def _pieces(view: BirdsEye) -> tuple[int, np.ndarray]:
     row0, row1, col0, col1 = window
     closed = cv2.morphologyEx(view.paint[row0:row1, col0:col1].astype(np.uint8), cv2.MORPH_CLOSE,
                               np.ones((3, 3), np.uint8))
-    count, labels[row0:row1, col0:col1] = cv2.connectedComponents(closed, connectivity=8)
+    count, labels[row0 + PIECES_PAD:row1 + PIECES_PAD, col0 + PIECES_PAD:col1 + PIECES_PAD] = \
+        cv2.connectedComponents(closed, connectivity=8)
     return count, labels
 
 
 PIECES_MARGIN_CELLS = 2  # the closing's dilation reaches a cell beyond the paint, its erosion one more
+PIECES_PAD = 2
+# _piece_labels looks at a cell and its four edge neighbours, in this order, in the padded grid's flat index.
+PIECE_STEPS = ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1))
 
 
 def _skeleton_labels(view: BirdsEye, graph: Graph) -> tuple[list[int], list[int]]:
     """The piece of paint (``_pieces``' label) each chain and each node lies in (0 for a join: it lies across a
     gap; a node off the paint takes its chains')."""
-    middles = np.array([chain.points[len(chain.points) // 2] for chain in graph.chains]).reshape(-1, 2)
-    chain_label = [0 if index in graph.gaps else int(label)
-                   for index, label in enumerate(_piece_labels(view, middles))]
-    node_label = [int(label) or max([chain_label[c] for c, _ in at_node], default=0)
-                  for label, at_node in zip(_piece_labels(view, graph.nodes.reshape(-1, 2)), graph.node_chains)]
+    middles = [chain.points[len(chain.points) // 2] for chain in graph.chains]
+    labels = _piece_labels(view, np.vstack(middles + [graph.nodes.reshape(-1, 2)])).tolist()
+    chain_label = [0 if index in graph.gaps else label for index, label in enumerate(labels[:len(middles)])]
+    node_label = [label or max([chain_label[c] for c, _ in at_node], default=0)
+                  for label, at_node in zip(labels[len(middles):], graph.node_chains)]
     return chain_label, node_label
 
 
@@ -588,14 +594,14 @@ def _piece_labels(view: BirdsEye, points: np.ndarray) -> np.ndarray:
     """(N,) the label of the piece of paint (``_pieces``) at each of the (N, 2) points, or at the first of its four
     neighbour cells that has one (a smoothed skeleton point may lie a cell off the paint); 0 for none."""
     labels = _pieces(view)[1]
-    cells = np.rint(view.to_cells(points)).astype(int)
     rows, cols = labels.shape
-    result = np.zeros(len(points), np.int64)
-    for dr, dc in ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1)):
-        r, c = cells[:, 0] + dr, cells[:, 1] + dc
-        ok = (result == 0) & (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
-        result[ok] = labels[r[ok], c[ok]]
-    return result
+    cells = view.nearest_cells(points) + PIECES_PAD
+    # A cell further off the grid than one has no neighbour on it: look at a bare padding cell instead.
+    off = (cells[:, 0] < 1) | (cells[:, 0] > rows - 2) | (cells[:, 1] < 1) | (cells[:, 1] > cols - 2)
+    cells[off] = 1
+    around = labels.ravel()[(cells[:, 0] * cols + cells[:, 1])[:, None]
+                            + np.array([dr * cols + dc for dr, dc in PIECE_STEPS])]
+    return around[np.arange(len(around)), np.argmax(around != 0, axis=1)].astype(np.int64)
 
 
 def _gap_join(view: BirdsEye, graph: Graph, params: PathParams, index: int, at_start: bool, points: np.ndarray,
@@ -895,7 +901,7 @@ def _paint_end(view: BirdsEye, point: np.ndarray, direction: float, reach_m: flo
     step = view.cell_m
     unit = np.array([math.cos(direction), math.sin(direction)])
     distances = np.arange(step, reach_m + step / 2, step)
-    cells = np.rint(view.to_cells(point + distances[:, None] * unit)).astype(int)
+    cells = view.nearest_cells(point + distances[:, None] * unit)
     painted = _painted(view, cells)
     # The first probe off the paint (or out of the grid) ends it: the paint reaches the probe before that one.
     reach = int(np.argmin(painted)) if not painted.all() else len(painted)
@@ -1144,7 +1150,7 @@ def _cut_by_border(view: BirdsEye, tip: np.ndarray, width_m: float) -> bool:
     if view.seen_at(tip[None, :], margin_cells=2)[0]:
         return False
     reach = int(math.ceil(1.5 * width_m / view.cell_m))
-    r, c = np.rint(view.to_cells(tip[None, :])[0]).astype(int)
+    r, c = view.nearest_cells(tip[None, :])[0]
     rows, cols = view.seen.shape
     # The box around the tip with a cell more on each side, so that its seen cells next to an unseen one (or to the
     # grid's edge) are the view's border there.
@@ -1198,7 +1204,7 @@ def _radius_along(view: BirdsEye, points: np.ndarray) -> np.ndarray:
     neighbourhood (a smoothed skeleton point may sit a cell off the ridge); 0 for a point off the grid by more than a
     cell."""
     largest = view.paint_distance_max3_m
-    cells = np.rint(view.to_cells(points)).astype(int) + 1
+    cells = view.nearest_cells(points) + 1
     rows, cols = largest.shape
     inside = (cells[:, 0] >= 0) & (cells[:, 0] < rows) & (cells[:, 1] >= 0) & (cells[:, 1] < cols)
     result = np.zeros(len(points))
@@ -1375,7 +1381,7 @@ def _edge_distance(view: BirdsEye, points: np.ndarray, directions: np.ndarray, r
     """(N,) how far from each point along its unit direction the paint goes on (m, to the last paint cell)."""
     steps = np.arange(1, int(reach_m / view.cell_m) + 1) * view.cell_m
     probes = points[:, None, :] + steps[None, :, None] * directions[:, None, :]
-    cells = np.rint(view.to_cells(probes.reshape(-1, 2))).astype(int)
+    cells = view.nearest_cells(probes.reshape(-1, 2))
     paint = _painted(view, cells).reshape(len(points), len(steps))
     first_gap = np.where(paint.all(axis=1), len(steps), np.argmin(paint, axis=1))
     return np.where(first_gap > 0, steps[np.maximum(first_gap - 1, 0)], 0.0) + 0.5 * view.cell_m
@@ -1537,7 +1543,7 @@ def _bridge(view: BirdsEye, graph: Graph, point: np.ndarray, direction: float, v
 def _same_blob(view: BirdsEye, a: np.ndarray, b: np.ndarray) -> bool:
     """Whether floor points ``a`` and ``b`` lie on one connected piece of paint."""
     count, labels = view.blobs
-    cells = np.rint(view.to_cells(np.vstack([a, b]))).astype(int)
+    cells = view.nearest_cells(np.vstack([a, b]))
     rows, cols = labels.shape
     if not ((cells >= 0).all() and (cells[:, 0] < rows).all() and (cells[:, 1] < cols).all()):
         return False
@@ -1558,7 +1564,7 @@ def _landings(view: BirdsEye, points: np.ndarray, directions: np.ndarray, params
     normals = np.column_stack([-units[:, 1], units[:, 0]])
     distances, offsets, _ = _bridge_fan(view.cell_m, params.gap_m)
     probes = points[:, None, :] + distances[None, :, None] * units[:, None, :] + offsets[None, :, None] * normals[:, None, :]
-    painted = _painted(view, np.rint(view.to_cells(probes.reshape(-1, 2))).astype(int)).reshape(len(points), -1)
+    painted = _painted(view, view.nearest_cells(probes.reshape(-1, 2))).reshape(len(points), -1)
     # The fan is ordered by distance, then by offset from the axis: the first hit is the nearest paint ahead.
     first = np.argmax(painted, axis=1)
     landings = probes[np.arange(len(points)), first]
@@ -1572,14 +1578,14 @@ def _paint_ends(view: BirdsEye, points: np.ndarray, directions: np.ndarray, reac
     units = np.column_stack([np.cos(directions), np.sin(directions)])
     distances = np.arange(step, reach_m + step / 2, step)
     probes = points[:, None, :] + distances[None, :, None] * units[:, None, :]
-    painted = _painted(view, np.rint(view.to_cells(probes.reshape(-1, 2))).astype(int)).reshape(len(points), -1)
+    painted = _painted(view, view.nearest_cells(probes.reshape(-1, 2))).reshape(len(points), -1)
     reach = np.where(painted.all(axis=1), len(distances), np.argmin(painted, axis=1))
     return points + np.where(reach > 0, distances[np.maximum(reach - 1, 0)], 0.0)[:, None] * units
 
 
 def _blob_along(view: BirdsEye, landing: np.ndarray, unit: np.ndarray) -> np.ndarray | None:
     """(2, 2): the middle and the far side (along ``unit``) of the paint blob at ``landing``, or None."""
-    cell = np.rint(view.to_cells(landing[None, :])[0]).astype(int)
+    cell = view.nearest_cells(landing[None, :])[0]
     count, labels = view.blobs
     label = labels[cell[0], cell[1]]
     if label <= 0:

@@ -370,7 +370,7 @@ class RouteTracker:
             # hairpin's vertex the camera may see too little of the legs' wedge to tell it from an end).
             return points, end
         extra = []
-        cells = np.rint(view.to_cells(remembered[i + 1:])).astype(int)
+        cells = view.nearest_cells(remembered[i + 1:])
         rows, cols = view.paint.shape
         for point, (r, c) in zip(remembered[i + 1:], cells):
             if 0 <= r < rows and 0 <= c < cols and view.seen[r, c] and not _paint_near(view, r, c):
@@ -431,7 +431,7 @@ def _ends_against_memory(view: BirdsEye, traced: Trace, ahead: np.ndarray, start
 def _memory_run_m(view: BirdsEye, points: np.ndarray, seen_paint: bool, step_m: float = 0.01) -> float:
     """How far (m) the polyline ``points`` runs from its start before the camera sees bare floor on it (with
     ``seen_paint``: before it leaves the paint the camera sees, its view included)."""
-    cells = np.rint(view.to_cells(resample(points, step_m))).astype(int)
+    cells = view.nearest_cells(resample(points, step_m))
     rows, cols = view.paint.shape
     run = 0  # the points from the start on that pass, up to the first that does not
     for r, c in cells:

@@ -139,6 +139,14 @@ def test_paint_distances_on_the_paints_window_are_the_whole_grids() -> None:
         assert np.array_equal(view.paint_distance_max3_m, largest)
 
 
+def test_nearest_cells_are_the_rounded_cell_coordinates() -> None:
+    rng = np.random.default_rng(13)
+    view = floor.BirdsEye(np.zeros((50, 70), bool), np.ones((50, 70), bool), 1.23, 0.47, 0.01)
+    points = rng.uniform(-1.0, 2.0, size=(5000, 2))
+    cells = view.nearest_cells(points)
+    assert cells.dtype == np.int64 and np.array_equal(cells, np.rint(view.to_cells(points)).astype(int))
+
+
 def test_seen_at_cells_on_a_window_is_that_slice_of_the_whole_answer() -> None:
     rng = np.random.default_rng(12)
     for _ in range(500):

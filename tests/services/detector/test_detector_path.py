@@ -14,8 +14,8 @@ import pytest
 from common.track import Route
 from services.detector import floor
 from services.detector.floor import BirdsEye
-from services.detector.path import (BORDER_TRIM_CELLS, FREE, _pieces, _radius_along, arc_lengths, build_graph,
-                                    lower_quartile, norms, row_gradient, vector_length)
+from services.detector.path import (BORDER_TRIM_CELLS, FREE, _piece_labels, _pieces, _radius_along, arc_lengths,
+                                    build_graph, lower_quartile, norms, row_gradient, vector_length)
 from services.detector.pipeline import Capture, LineDetector
 from services.detector.settings import DetectorSettings
 
@@ -288,8 +288,19 @@ def test_pieces_on_the_paints_window_are_the_whole_grids_labels() -> None:
         paint[r0:r1, c0:c1] = rng.random((r1 - r0, c1 - c0)) < rng.uniform(0.1, 0.9)
         closed = cv2.morphologyEx(paint.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
         count, labels = cv2.connectedComponents(closed, connectivity=8)
-        got_count, got_labels = _pieces(BirdsEye(paint, np.ones_like(paint), 0.3, 0.2, 0.01))
-        assert got_count == count and np.array_equal(got_labels, labels)
+        view = BirdsEye(paint, np.ones_like(paint), 0.3, 0.2, 0.01)
+        got_count, padded = _pieces(view)
+        assert got_count == count and np.array_equal(padded, np.pad(labels, 2))
+        # Each point's label: its cell's, else the first of its edge neighbours' that has one (off the grid: none).
+        cells = np.column_stack([rng.integers(-3, rows + 3, 60), rng.integers(-3, cols + 3, 60)])
+        expected = []
+        for r, c in cells:
+            found = 0
+            for dr, dc in ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1)):
+                if not found and 0 <= r + dr < rows and 0 <= c + dc < cols:
+                    found = int(labels[r + dr, c + dc])
+            expected.append(found)
+        assert _piece_labels(view, view.to_floor(cells.astype(float))).tolist() == expected
 
 
 def test_radius_along_takes_the_widest_paint_next_to_each_point() -> None:
