@@ -110,7 +110,11 @@ def camera_in_floor_frame(camera: CameraModel, pose: CapturePose) -> tuple[np.nd
 
 def floor_homography(camera: CameraModel, pose: CapturePose) -> np.ndarray:
     """(3, 3) H with [u, v, 1] ~ H [x, y, 1] for floor points (x, y) of the floor frame."""
-    rotation, position = camera_in_floor_frame(camera, pose)
+    return _homography(camera, *camera_in_floor_frame(camera, pose))
+
+
+def _homography(camera: CameraModel, rotation: np.ndarray, position: np.ndarray) -> np.ndarray:
+    """``floor_homography`` for the camera at ``camera_in_floor_frame``'s (rotation, position)."""
     world_to_camera = rotation.T
     # A floor point X = (x, y, 0) is at world_to_camera (X - position) in camera coordinates.
     columns = np.column_stack([world_to_camera[:, 0], world_to_camera[:, 1], -world_to_camera @ position])
@@ -132,7 +136,16 @@ def pixels_to_floor(camera: CameraModel, pose: CapturePose, pixels_uv: np.ndarra
     """(N, 2) pixel index coordinates -> (N, 2) floor points (m, floor frame); NaN where the ray misses the floor."""
     pixels = np.asarray(pixels_uv, dtype=float).reshape(-1, 2)
     rotation, position = camera_in_floor_frame(camera, pose)
-    rays_camera = np.linalg.solve(camera.intrinsics, np.column_stack([pixels, np.ones(len(pixels))]).T)
+    return _rays_to_floor(_camera_rays(camera.intrinsics, pixels), rotation, position)
+
+
+def _camera_rays(intrinsics: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """(3, N) the rays through the (N, 2) pixels in camera coordinates (K^-1 [u, v, 1])."""
+    return np.linalg.solve(intrinsics, np.column_stack([pixels, np.ones(len(pixels))]).T)
+
+
+def _rays_to_floor(rays_camera: np.ndarray, rotation: np.ndarray, position: np.ndarray) -> np.ndarray:
+    """(N, 2) where the (3, N) camera rays of the camera at (rotation, position) meet the floor; NaN for a miss."""
     rays = (rotation @ rays_camera).T  # (N, 3) in the floor frame
     with np.errstate(divide="ignore", invalid="ignore"):
         distance = -position[2] / rays[:, 2]
@@ -322,9 +335,23 @@ def _image_border(width_px: int, height_px: int) -> np.ndarray:
     return border
 
 
+@functools.lru_cache(maxsize=8)
+def _border_rays(width_px: int, height_px: int, focal_px: float) -> np.ndarray:
+    """(3, 36) the camera rays through ``_image_border``: the same for every frame of a camera; read-only."""
+    rays = _camera_rays(_intrinsics(width_px, height_px, focal_px), _image_border(width_px, height_px))
+    rays.flags.writeable = False
+    return rays
+
+
 def view_extent(camera: CameraModel, pose: CapturePose, grid: GridSpec) -> tuple[float, float, float, float]:
     """(x_min, x_max, y_min, y_max) m of the floor the image shows, clipped to the grid's limits."""
-    points = pixels_to_floor(camera, pose, _image_border(camera.width_px, camera.height_px))
+    return _view_extent(camera, *camera_in_floor_frame(camera, pose), grid)
+
+
+def _view_extent(camera: CameraModel, rotation: np.ndarray, position: np.ndarray,
+                 grid: GridSpec) -> tuple[float, float, float, float]:
+    """``view_extent`` for the camera at ``camera_in_floor_frame``'s (rotation, position)."""
+    points = _rays_to_floor(_border_rays(camera.width_px, camera.height_px, camera.focal_px), rotation, position)
     missed = np.isnan(points[:, 0])
     # A ray above the horizon sees the floor "at infinity": far ahead, to its side.
     points[missed] = np.array([grid.x_max_m, 0.0])
@@ -339,7 +366,8 @@ def view_extent(camera: CameraModel, pose: CapturePose, grid: GridSpec) -> tuple
 
 def birds_eye(mask: np.ndarray, camera: CameraModel, pose: CapturePose, grid: GridSpec) -> BirdsEye:
     """The (H, W) uint8 line mask (0/255) warped onto the floor grid around what the camera sees."""
-    x_min, x_max, y_min, y_max = view_extent(camera, pose, grid)
+    rotation, position = camera_in_floor_frame(camera, pose)
+    x_min, x_max, y_min, y_max = _view_extent(camera, rotation, position, grid)
     cell = grid.cell_m
     x_top = math.ceil(x_max / cell) * cell
     y_left = math.ceil(y_max / cell) * cell
@@ -347,7 +375,7 @@ def birds_eye(mask: np.ndarray, camera: CameraModel, pose: CapturePose, grid: Gr
     cols = max(1, int(math.ceil((y_left - y_min) / cell)))
     # Grid (col, row, 1) -> floor (x, y, 1) -> image (u, v, 1).
     grid_to_floor = np.array([[0.0, -cell, x_top - 0.5 * cell], [-cell, 0.0, y_left - 0.5 * cell], [0.0, 0.0, 1.0]])
-    grid_to_image = floor_homography(camera, pose) @ grid_to_floor
+    grid_to_image = _homography(camera, rotation, position) @ grid_to_floor
     flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
     paint = cv2.warpPerspective(mask, grid_to_image, (cols, rows), flags=flags, borderValue=0) >= 128
     # Seen: the cell's floor point is in front of the camera and inside the image.
