@@ -304,7 +304,8 @@ class BirdsEye:
         if self._paint_distance_window is not None:
             # On the paint's window padded by one cell (as the whole grid is): beyond it all is bare floor.
             (row0, row1, col0, col1), inside = self._paint_distance_window
-            largest[row0:row1 + 2, col0:col1 + 2] = cv2.dilate(np.pad(inside, 1), np.ones((3, 3), np.uint8),
+            padded = cv2.copyMakeBorder(inside, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)  # np.pad's, for less
+            largest[row0:row1 + 2, col0:col1 + 2] = cv2.dilate(padded, np.ones((3, 3), np.uint8),
                                                                borderType=cv2.BORDER_CONSTANT, borderValue=0)
         return largest
 

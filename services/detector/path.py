@@ -70,6 +70,18 @@ def lower_quartile(values: np.ndarray) -> float:
     return float(values.dtype.type(value))
 
 
+def median(values: np.ndarray) -> float:
+    """The values' median: the value of ``np.median(values)`` (to the bit, for float32 and float64), for a fraction
+    of its cost per call (one partition); ``values`` not empty."""
+    values = np.asarray(values)
+    half = len(values) // 2
+    if len(values) % 2:
+        return float(np.partition(values, half)[half])
+    ordered = np.partition(values, (half - 1, half))
+    # np.median's mean of the middle two, in the values' own precision
+    return float((ordered[half - 1] + ordered[half]) / values.dtype.type(2))
+
+
 def step_vectors(points: np.ndarray) -> np.ndarray:
     """(N, 2) polyline -> (N - 1, 2) steps from each point to the next (np.diff along axis 0)."""
     return points[1:] - points[:-1]
@@ -231,7 +243,7 @@ def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None =
     chains = [chain for chain in _chains(rest, node_ids, view, origin) if len(chain.points) >= 2]
     # The line's width: twice the median distance from the skeleton to the paint's edge. A sharp corner's skeleton
     # has a spur into the corner up to about twice the width long (a hairpin of 150 degrees: 1.6 widths).
-    width_m = 2.0 * float(np.median(distance[skel])) * view.cell_m if skel.any() else 0.0
+    width_m = 2.0 * median(distance[skel]) * view.cell_m if skel.any() else 0.0
     spur_m = max(params.spur_m, SPUR_WIDTHS * width_m)
     chains = _without_cut_slivers(chains, view, spur_m)
     # Where two legs of the line lie side by side (a sharp hairpin's vertex) the paint is wider than the line: the
@@ -1112,7 +1124,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
             # bar): its sides that go on are the ways; with two, a branching point there.
             # (As wide as the line came along, at least: a frame at the route's end may see scraps only, and the
             # line's width taken over the last frames shrinks with them.)
-            came = float(np.median(_radius_along(view, graph.chains[chain_now].points))) if chain_now is not None \
+            came = median(_radius_along(view, graph.chains[chain_now].points)) if chain_now is not None \
                 else 0.0
             sides = _sides_across(view, graph, c, k, incoming, params, max(half_width, came))
             if len(sides) >= 2:

@@ -15,7 +15,7 @@ from common.track import Route
 from services.detector import floor
 from services.detector.floor import BirdsEye
 from services.detector.path import (BORDER_TRIM_CELLS, FREE, _piece_labels, _pieces, _radius_along, arc_lengths,
-                                    build_graph, lower_quartile, norms, row_gradient, vector_length)
+                                    build_graph, lower_quartile, median, norms, row_gradient, vector_length)
 from services.detector.pipeline import Capture, LineDetector
 from services.detector.settings import DetectorSettings
 
@@ -252,14 +252,16 @@ def test_a_sharp_hairpin_is_a_way_round_its_vertex_not_an_end(scene_of, turn_deg
         assert result.branch_count == 0, f"frame {k}: the vertex counted as a branching point"
 
 
-def test_lower_quartile_is_numpys_to_the_bit() -> None:
+@pytest.mark.parametrize("helper, numpys", [(lower_quartile, lambda values: np.quantile(values, 0.25)),
+                                             (median, np.median)], ids=["lower_quartile", "median"])
+def test_order_statistics_are_numpys_to_the_bit(helper, numpys) -> None:
     rng = np.random.default_rng(3)
     for dtype in (np.float32, np.float64):
         for _ in range(2000):
             values = (rng.random(int(rng.integers(1, 300))) * 0.05).astype(dtype)
             if rng.random() < 0.3:
                 values = (np.round(values * 400) / 400).astype(dtype)  # ties, as on a grid's distances
-            assert lower_quartile(values) == float(np.quantile(values, 0.25))
+            assert helper(values) == float(numpys(values))
 
 
 def test_polyline_helpers_are_numpys_to_the_bit() -> None:
