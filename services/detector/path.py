@@ -321,17 +321,7 @@ def _chains(rest: np.ndarray, node_ids: np.ndarray, view: BirdsEye, origin: np.n
     table = index[flat[:, None] + np.array([dr * width + dc for dr, dc in WALK_ORDER])]
     ends = np.flatnonzero(np.count_nonzero(table >= 0, axis=1) <= 1).tolist()
     neighbour_rows = table.tolist()
-    padded_nodes = np.full((rows + 2, width), -1, np.int64)
-    padded_nodes[1:-1, 1:-1] = node_ids
-    node_steps = np.array([dr * width + dc for dr, dc in NEIGHBOURS_8])
-    padded_nodes = padded_nodes.ravel()
     visited = [False] * count
-
-    def touching_node(pixel: int) -> int:
-        for node in padded_nodes[flat[pixel] + node_steps].tolist():  # in NEIGHBOURS_8's order
-            if node >= 0:
-                return node
-        return FREE
 
     def walk(first: int) -> list[int]:
         ordered, current = [first], first
@@ -353,23 +343,44 @@ def _chains(rest: np.ndarray, node_ids: np.ndarray, view: BirdsEye, origin: np.n
     for first in range(count):  # what is left are loops without an end
         if not visited[first]:
             chains.append(walk(first))
-    result = []
+    # Each chain's two end pixels: the first node among their neighbours, in NEIGHBOURS_8's order, or FREE.
+    padded_nodes = np.full((rows + 2, width), -1, np.int64)
+    padded_nodes[1:-1, 1:-1] = node_ids
+    node_steps = np.array([dr * width + dc for dr, dc in NEIGHBOURS_8])
+    end_pixels = np.array([(ordered[0], ordered[-1]) for ordered in chains]).ravel()
+    around = padded_nodes.ravel()[flat[end_pixels][:, None] + node_steps]
+    touching = np.where((around >= 0).any(axis=1), around[np.arange(len(around)), np.argmax(around >= 0, axis=1)],
+                        FREE).reshape(-1, 2).tolist()
+    floor_points = view.to_floor((pixels + origin).astype(float))
+    return [Chain(points, start, end) for points, (start, end) in zip(_smoothed(floor_points, chains), touching)]
+
+
+def _smoothed(points: np.ndarray, chains: list[list[int]], window: int = 5) -> list[np.ndarray]:
+    """Each chain (indices into the (P, 2) ``points``) as its points' moving average along it (ends kept; a chain of
+    ``window`` points or fewer as it is), taking the skeleton's one-cell staircase out: the values of
+    ``np.convolve(column, np.ones(window) / window, "valid")`` on each column padded with copies of its end points,
+    for all chains in one pass."""
+    half, weight = window // 2, 1.0 / window
+    long = [ordered for ordered in chains if len(ordered) > window]
+    smooth = None
+    if long:
+        # Every chain padded by its end points, end to end: a sum over a window never mixes two chains' points.
+        padded = points[[i for ordered in long for i in [ordered[0]] * half + ordered + [ordered[-1]] * half]]
+        count = len(padded) - 2 * half
+        smooth = weight * padded[:count]
+        for k in range(1, window):
+            smooth += weight * padded[k:k + count]
+    result, start = [], 0
     for ordered in chains:
-        points = view.to_floor((pixels[ordered] + origin).astype(float))
-        result.append(Chain(_smooth(points), touching_node(ordered[0]), touching_node(ordered[-1])))
+        if len(ordered) <= window:
+            result.append(points[ordered])
+            continue
+        assert smooth is not None
+        chain = smooth[start:start + len(ordered)]
+        chain[0], chain[-1] = points[ordered[0]], points[ordered[-1]]
+        result.append(chain)
+        start += len(ordered) + 2 * half
     return result
-
-
-def _smooth(points: np.ndarray, window: int = 5) -> np.ndarray:
-    """A moving average along the chain (ends kept), taking the skeleton's one-cell staircase out."""
-    if len(points) <= window:
-        return points
-    kernel = np.ones(window) / window
-    half = window // 2
-    padded = np.vstack([np.repeat(points[:1], half, axis=0), points, np.repeat(points[-1:], half, axis=0)])
-    smooth = np.column_stack([np.convolve(padded[:, i], kernel, mode="valid") for i in range(2)])
-    smooth[0], smooth[-1] = points[0], points[-1]
-    return smooth
 
 
 def _merge_nodes(chains: list[Chain], nodes: np.ndarray, params: PathParams) -> tuple[list[Chain], np.ndarray]:

@@ -14,8 +14,9 @@ import pytest
 from common.track import Route
 from services.detector import floor
 from services.detector.floor import BirdsEye
-from services.detector.path import (BORDER_TRIM_CELLS, FREE, _piece_labels, _pieces, _radius_along, arc_lengths,
-                                    build_graph, lower_quartile, median, norms, row_gradient, vector_length)
+from services.detector.path import (BORDER_TRIM_CELLS, FREE, _piece_labels, _pieces, _radius_along, _smoothed,
+                                    arc_lengths, build_graph, lower_quartile, median, norms, row_gradient,
+                                    vector_length)
 from services.detector.pipeline import Capture, LineDetector
 from services.detector.settings import DetectorSettings
 
@@ -277,6 +278,23 @@ def test_polyline_helpers_are_numpys_to_the_bit() -> None:
         assert np.array_equal(row_gradient(points), np.gradient(points, axis=0))
         assert vector_length(points[0] - points[-1]) == float(np.linalg.norm(points[0] - points[-1]))
     assert np.array_equal(arc_lengths(np.zeros((1, 2))), [0.0])
+
+
+def test_chains_are_smoothed_as_by_a_convolution_of_each() -> None:
+    # _smoothed averages all chains in one pass: the values of np.convolve on each chain's padded columns.
+    rng = np.random.default_rng(6)
+    points = rng.normal(size=(400, 2))
+    for _ in range(300):
+        chains = [rng.choice(400, int(rng.integers(1, 40)), replace=False).tolist() for _ in range(rng.integers(1, 6))]
+        for ordered, got in zip(chains, _smoothed(points, chains)):
+            chain = points[ordered]
+            if len(chain) > 5:
+                padded = np.vstack([chain[:1], chain[:1], chain, chain[-1:], chain[-1:]])
+                expected = np.column_stack([np.convolve(padded[:, i], np.ones(5) / 5, mode="valid") for i in range(2)])
+                expected[0], expected[-1] = chain[0], chain[-1]
+            else:
+                expected = chain
+            assert np.array_equal(got, expected)
 
 
 def test_pieces_on_the_paints_window_are_the_whole_grids_labels() -> None:
