@@ -221,7 +221,8 @@ def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None =
     origin = np.array([row0, col0])
     skel = skeleton(paint)
     skel_u8 = skel.astype(np.uint8)
-    neighbours = cv2.filter2D(skel_u8, -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT) - skel_u8
+    # Each pixel's count of skeleton pixels in its 3 x 3 box (an unnormalised box filter: exact small sums), less its own.
+    neighbours = cv2.boxFilter(skel_u8, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT) - skel_u8
     distance = cv2.distanceTransform(paint.astype(np.uint8), cv2.DIST_L2, 3)
     junction = skel & (neighbours >= 3)
     junction &= ~_cut_forks(view, junction, distance, origin)
@@ -286,10 +287,13 @@ def _without_cut_slivers(chains: list[Chain], view: BirdsEye, spur_m: float) -> 
         return chains
     points = np.vstack([chain.points for chain in chains])
     owner = np.repeat(np.arange(len(chains)), [len(chain.points) for chain in chains])
+    # Which short chains have a point inside the border's trim: one look at all their points.
+    inside = view.seen_at(np.vstack([chains[i].points for i in short]), margin_cells=BORDER_TRIM_CELLS + 2)
+    in_view = np.logical_or.reduceat(inside, np.cumsum([0] + [len(chains[i].points) for i in short[:-1]])).tolist()
     dropped = set()
-    for i in short:
+    for i, seen in zip(short, in_view):
         chain = chains[i]
-        if not view.seen_at(chain.points, margin_cells=BORDER_TRIM_CELLS + 2).any():
+        if not seen:
             dropped.add(i)
             continue
         others = points[owner != i]
@@ -900,6 +904,22 @@ def _heading(points: np.ndarray, at_end: bool, reach_m: float) -> float:
     return math.atan2(delta[1], delta[0])
 
 
+def _arrival_heading(tail: np.ndarray, otherwise: float) -> float:
+    """``_heading(tail, at_end=True, reach_m=0.15)`` when the polyline is longer than 3 cm, else ``otherwise``: the
+    trace's way in, its steps' lengths taken once for both."""
+    if len(tail) < 2:
+        return otherwise
+    lengths = norms(step_vectors(tail))
+    if not float(np.sum(lengths)) > 0.03:  # _length(tail)
+        return otherwise
+    along = np.empty(len(tail))
+    along[0] = 0.0
+    np.cumsum(lengths[::-1], out=along[1:])  # arc_lengths(tail[::-1])
+    k = min(max(int(np.searchsorted(along, 0.15)), 1), len(tail) - 1)
+    delta = tail[-1] - tail[-1 - k]
+    return math.atan2(delta[1], delta[0])
+
+
 def _end_heading(points: np.ndarray, half_width: float) -> float:
     """Direction (rad) a polyline arrives at its last point in, over GAP_HEADING_M before its last ``half_width``
     (where a skeleton bends into a square end's corner), or as much of that as it has."""
@@ -919,11 +939,18 @@ def _oriented(chain: Chain, from_start: bool) -> np.ndarray:
     return chain.points if from_start else chain.points[::-1]
 
 
+@functools.lru_cache(maxsize=16)
+def _steps_ahead(step_m: float, reach_m: float) -> np.ndarray:
+    """(M,) distances ahead every ``step_m`` up to ``reach_m`` (the probes of ``_paint_end``); read-only."""
+    distances = np.arange(step_m, reach_m + step_m / 2, step_m)
+    distances.flags.writeable = False
+    return distances
+
+
 def _paint_end(view: BirdsEye, point: np.ndarray, direction: float, reach_m: float) -> np.ndarray:
     """Where the paint ends going from ``point`` along ``direction`` (at most ``reach_m`` on)."""
-    step = view.cell_m
     unit = np.array([math.cos(direction), math.sin(direction)])
-    distances = np.arange(step, reach_m + step / 2, step)
+    distances = _steps_ahead(view.cell_m, reach_m)
     cells = view.nearest_cells(point + distances[:, None] * unit)
     painted = _painted(view, cells)
     # The first probe off the paint (or out of the grid) ends it: the paint reaches the probe before that one.
@@ -942,12 +969,18 @@ def _painted(view: BirdsEye, cells: np.ndarray) -> np.ndarray:
 
 def _runs_out_of_view(view: BirdsEye, point: np.ndarray, direction: float, reach_m: float) -> bool:
     """Whether the floor ahead of ``point`` (a fan of +-20 degrees, ``reach_m`` long) leaves the camera's view."""
-    distances = np.linspace(view.cell_m, reach_m, max(2, int(reach_m / view.cell_m / 2)))
-    probes = []
-    for offset in (-0.35, 0.0, 0.35):
-        unit = np.array([math.cos(direction + offset), math.sin(direction + offset)])
-        probes.append(point + distances[:, None] * unit)
-    return not bool(np.all(view.seen_at(np.vstack(probes), margin_cells=2)))
+    distances = _fan_steps(view.cell_m, reach_m)
+    units = np.array([[math.cos(direction + offset), math.sin(direction + offset)] for offset in (-0.35, 0.0, 0.35)])
+    probes = point + distances[None, :, None] * units[:, None, :]
+    return not bool(np.all(view.seen_at(probes.reshape(-1, 2), margin_cells=2)))
+
+
+@functools.lru_cache(maxsize=16)
+def _fan_steps(cell_m: float, reach_m: float) -> np.ndarray:
+    """(M,) the distances ahead ``_runs_out_of_view`` probes at (about every other cell); read-only."""
+    distances = np.linspace(cell_m, reach_m, max(2, int(reach_m / cell_m / 2)))
+    distances.flags.writeable = False
+    return distances
 
 
 MISALIGNED_COST_M = 0.2  # choosing where to start: a chain across the start direction counts as this much further
@@ -1034,7 +1067,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
         if match >= 0.5 and half_width > 0 else None
     while total < params.max_length_m:
         tail = np.vstack(pieces)
-        incoming = _heading(tail, at_end=True, reach_m=0.15) if _length(tail) > 0.03 else start_direction
+        incoming = _arrival_heading(tail, start_direction)
         if exit_end != FREE:
             ways = [(c, at_start) for c, at_start in graph.node_chains[exit_end]
                     if c not in visited and not _scrap(view, graph, c, at_start, half_width)]
@@ -1597,9 +1630,8 @@ def _landings(view: BirdsEye, points: np.ndarray, directions: np.ndarray, params
 
 def _paint_ends(view: BirdsEye, points: np.ndarray, directions: np.ndarray, reach_m: float) -> np.ndarray:
     """(S, 2): for each of the (S, 2) points and (S,) directions (rad), ``_paint_end``."""
-    step = view.cell_m
     units = np.column_stack([np.cos(directions), np.sin(directions)])
-    distances = np.arange(step, reach_m + step / 2, step)
+    distances = _steps_ahead(view.cell_m, reach_m)
     probes = points[:, None, :] + distances[None, :, None] * units[:, None, :]
     painted = _painted(view, view.nearest_cells(probes.reshape(-1, 2))).reshape(len(points), -1)
     reach = np.where(painted.all(axis=1), len(distances), np.argmin(painted, axis=1))

@@ -14,9 +14,9 @@ import pytest
 from common.track import Route
 from services.detector import floor
 from services.detector.floor import BirdsEye
-from services.detector.path import (BORDER_TRIM_CELLS, FREE, _piece_labels, _pieces, _radius_along, _smoothed,
-                                    arc_lengths, build_graph, lower_quartile, median, norms, row_gradient,
-                                    vector_length)
+from services.detector.path import (BORDER_TRIM_CELLS, FREE, _arrival_heading, _heading, _length, _piece_labels,
+                                    _pieces, _radius_along, _smoothed, arc_lengths, build_graph, lower_quartile, median,
+                                    norms, row_gradient, vector_length)
 from services.detector.pipeline import Capture, LineDetector
 from services.detector.settings import DetectorSettings
 
@@ -278,6 +278,24 @@ def test_polyline_helpers_are_numpys_to_the_bit() -> None:
         assert np.array_equal(row_gradient(points), np.gradient(points, axis=0))
         assert vector_length(points[0] - points[-1]) == float(np.linalg.norm(points[0] - points[-1]))
     assert np.array_equal(arc_lengths(np.zeros((1, 2))), [0.0])
+
+
+def test_arrival_heading_is_the_heading_over_the_last_15_cm() -> None:
+    rng = np.random.default_rng(10)
+    for _ in range(3000):
+        tail = np.cumsum(rng.normal(size=(int(rng.integers(1, 60)), 2)) * rng.choice([0.001, 0.01, 0.05]), axis=0)
+        expected = _heading(tail, at_end=True, reach_m=0.15) if _length(tail) > 0.03 else 1.25
+        assert _arrival_heading(tail, 1.25) == expected
+
+
+def test_skeleton_neighbour_counts_by_a_box_filter_are_filter2d_counts() -> None:
+    # build_graph counts each pixel's skeleton neighbours with an unnormalised box filter: filter2D's sums.
+    rng = np.random.default_rng(14)
+    for _ in range(500):
+        pixels = (rng.random(tuple(int(n) for n in rng.integers(1, 80, 2))) < rng.uniform(0.05, 0.9)).astype(np.uint8)
+        box = cv2.boxFilter(pixels, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        assert np.array_equal(box, cv2.filter2D(pixels, -1, np.ones((3, 3), np.float32),
+                                                borderType=cv2.BORDER_CONSTANT))
 
 
 def test_chains_are_smoothed_as_by_a_convolution_of_each() -> None:
