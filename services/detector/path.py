@@ -219,9 +219,12 @@ def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None =
     row0, row1, col0, col1 = window
     paint = view.paint[row0:row1, col0:col1]
     origin = np.array([row0, col0])
-    skel = skeleton(paint)
+    # The skeleton of the closed paint on its own tighter window (the thinning removes only paint): this window's.
+    skel = np.zeros(paint.shape, bool)
+    (top, bottom, left, right), closed = _closed_paint(view)
+    skel[top - row0:bottom - row0, left - col0:right - col0] = skeletonize(closed.astype(bool))
     skel_u8 = skel.astype(np.uint8)
-    # Each pixel's count of skeleton pixels in its 3 x 3 box (an unnormalised box filter: exact small sums), less its own.
+    # Each pixel's count of skeleton pixels in its 3 x 3 box (an unnormalised box filter: exact sums), less its own.
     neighbours = cv2.boxFilter(skel_u8, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT) - skel_u8
     distance = cv2.distanceTransform(paint.astype(np.uint8), cv2.DIST_L2, 3)
     junction = skel & (neighbours >= 3)
@@ -577,19 +580,28 @@ def _joined(view: BirdsEye, graph: Graph, sources: list, params: PathParams, rea
 
 
 @functools.lru_cache(maxsize=2)
+def _closed_paint(view: BirdsEye) -> tuple[tuple[int, int, int, int], np.ndarray]:
+    """(window, its (h, w) uint8 0/1 cells): the view's paint after the skeleton's one-cell closing (``skeleton``'s),
+    on the paint's window with a margin of PIECES_MARGIN_CELLS (beyond it the closing leaves no paint); the view has
+    paint."""
+    window = view.paint_window(PIECES_MARGIN_CELLS)
+    assert window is not None
+    row0, row1, col0, col1 = window
+    paint = view.paint[row0:row1, col0:col1].astype(np.uint8)
+    return window, cv2.morphologyEx(paint, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+
+
+@functools.lru_cache(maxsize=2)
 def _pieces(view: BirdsEye) -> tuple[int, np.ndarray]:
     """(count, (R + 4, C + 4) int32 labels) of the pieces of paint the skeleton sees (after its one-cell closing,
     which joins pieces a cell apart; 0 = no paint; count includes it), on the grid padded by two bare cells (cell
     (r, c) at [r + 2, c + 2]: a cell off the grid by one has its neighbours in the array)."""
     rows, cols = view.paint.shape
     labels = np.zeros((rows + 2 * PIECES_PAD, cols + 2 * PIECES_PAD), np.int32)
-    window = view.paint_window(PIECES_MARGIN_CELLS)
-    if window is None:
+    if view.paint_bounds is None:
         return 1, labels
     # On the paint's window (its even offsets keep the labels the whole grid's): beyond it there is no paint.
-    row0, row1, col0, col1 = window
-    closed = cv2.morphologyEx(view.paint[row0:row1, col0:col1].astype(np.uint8), cv2.MORPH_CLOSE,
-                              np.ones((3, 3), np.uint8))
+    (row0, row1, col0, col1), closed = _closed_paint(view)
     count, labels[row0 + PIECES_PAD:row1 + PIECES_PAD, col0 + PIECES_PAD:col1 + PIECES_PAD] = \
         cv2.connectedComponents(closed, connectivity=8)
     return count, labels

@@ -324,13 +324,13 @@ class RouteTracker:
     def _trace_from_memory(self, view, graph, remembered: np.ndarray, choose, width: float | None) -> Trace | None:
         """Trace from the first remembered point from under the vehicle on that has paint in view nearby (and
         whose trace does not end where the memory goes on over seen paint, if a point further on has one)."""
-        ahead = cut_at(remembered, np.zeros(2))
+        i, t, nearest, _ = project(remembered, np.zeros(2))
+        ahead = np.vstack([nearest[None, :], remembered[i + 1:]])  # cut_at(remembered, under the vehicle)
         stations = resample(ahead, 0.05)
         # The way along the memory at a station, over 5 cm either side of it on the whole remembered path (the part
         # behind the vehicle too): over the end of the route what is left ahead is a centimetre, whose direction
         # is noise (the end search then saw the route it had come along as a way on, and flew it back).
         along = arc_lengths(remembered)
-        i, t, _, _ = project(remembered, np.zeros(2))
         here = along[i] + t * (along[i + 1] - along[i]) if len(remembered) > 1 else 0.0
         # A trace that says the paint ends where the remembered path goes on over paint the camera sees, and that
         # the memory does not take on past its end (as it does past a fold it knew: ``_join``), started wrong (at a

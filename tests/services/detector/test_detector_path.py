@@ -10,13 +10,14 @@ import math
 import cv2
 import numpy as np
 import pytest
+from skimage.morphology import skeletonize
 
 from common.track import Route
 from services.detector import floor
 from services.detector.floor import BirdsEye
 from services.detector.path import (BORDER_TRIM_CELLS, FREE, _arrival_heading, _heading, _length, _piece_labels,
-                                    _pieces, _radius_along, _smoothed, arc_lengths, build_graph, lower_quartile, median,
-                                    norms, row_gradient, vector_length)
+                                    _closed_paint, _pieces, _radius_along, _smoothed, arc_lengths, build_graph, lower_quartile, median,
+                                    norms, row_gradient, skeleton, vector_length)
 from services.detector.pipeline import Capture, LineDetector
 from services.detector.settings import DetectorSettings
 
@@ -315,15 +316,36 @@ def test_chains_are_smoothed_as_by_a_convolution_of_each() -> None:
             assert np.array_equal(got, expected)
 
 
+def random_patch_paint(rng: np.random.Generator, low: float, high: float) -> np.ndarray:
+    """A (3-60, 3-60) bool grid with random paint (a cell painted with a chance in [low, high)) in a random box of it,
+    at the grid's edge too."""
+    rows, cols = (int(n) for n in rng.integers(3, 60, 2))
+    paint = np.zeros((rows, cols), bool)
+    r0, c0 = int(rng.integers(0, rows)), int(rng.integers(0, cols))
+    r1, c1 = int(rng.integers(r0, rows + 1)), int(rng.integers(c0, cols + 1))
+    paint[r0:r1, c0:c1] = rng.random((r1 - r0, c1 - c0)) < rng.uniform(low, high)
+    return paint
+
+
+def test_skeleton_of_the_closed_paints_window_is_the_whole_grids() -> None:
+    # build_graph thins the closed paint on its own window (margin PIECES_MARGIN_CELLS): skeleton() of the whole grid.
+    rng = np.random.default_rng(15)
+    for _ in range(500):
+        paint = random_patch_paint(rng, 0.2, 0.95)
+        if not paint.any():
+            continue
+        (row0, row1, col0, col1), closed = _closed_paint(BirdsEye(paint, np.ones_like(paint), 0.3, 0.2, 0.01))
+        whole = np.zeros_like(paint)
+        whole[row0:row1, col0:col1] = skeletonize(closed.astype(bool))
+        assert np.array_equal(whole, skeleton(paint))
+
+
 def test_pieces_on_the_paints_window_are_the_whole_grids_labels() -> None:
     # _pieces labels the closed paint on its bounding box (even offsets): the whole grid's labels, in its order.
     rng = np.random.default_rng(5)
     for _ in range(1000):
-        rows, cols = (int(n) for n in rng.integers(3, 60, 2))
-        paint = np.zeros((rows, cols), bool)
-        r0, c0 = int(rng.integers(0, rows)), int(rng.integers(0, cols))
-        r1, c1 = int(rng.integers(r0, rows + 1)), int(rng.integers(c0, cols + 1))
-        paint[r0:r1, c0:c1] = rng.random((r1 - r0, c1 - c0)) < rng.uniform(0.1, 0.9)
+        paint = random_patch_paint(rng, 0.1, 0.9)
+        rows, cols = paint.shape
         closed = cv2.morphologyEx(paint.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
         count, labels = cv2.connectedComponents(closed, connectivity=8)
         view = BirdsEye(paint, np.ones_like(paint), 0.3, 0.2, 0.01)
