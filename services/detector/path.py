@@ -972,11 +972,19 @@ def _paint_end(view: BirdsEye, point: np.ndarray, direction: float, reach_m: flo
 
 def _painted(view: BirdsEye, cells: np.ndarray) -> np.ndarray:
     """(N,) bool: the (N, 2) int cells are inside the grid and painted."""
-    rows, cols = view.paint.shape
-    ok = (cells[:, 0] >= 0) & (cells[:, 0] < rows) & (cells[:, 1] >= 0) & (cells[:, 1] < cols)
-    painted = np.zeros(len(cells), bool)
-    painted[ok] = view.paint[cells[ok, 0], cells[ok, 1]]
+    painted, inside = _at_cells(view.paint, cells)
+    painted &= inside
     return painted
+
+
+def _at_cells(grid: np.ndarray, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """((N,) the values of the 2D ``grid`` at the (N, 2) int64 cells (row, col), any value for a cell off it; (N,)
+    bool: the cell is on it)."""
+    rows, cols = grid.shape
+    r, c = cells[:, 0], cells[:, 1]
+    # A negative index read as unsigned is larger than any: one comparison a side.
+    inside = (r.view(np.uint64) < rows) & (c.view(np.uint64) < cols)
+    return grid.ravel()[np.where(inside, r * cols + c, 0)], inside
 
 
 def _runs_out_of_view(view: BirdsEye, point: np.ndarray, direction: float, reach_m: float) -> bool:
@@ -1271,12 +1279,9 @@ def _radius_along(view: BirdsEye, points: np.ndarray) -> np.ndarray:
     """(N,) the paint's half-width (m) at each point: its distance to the paint's edge, the largest in a 3 x 3 cell
     neighbourhood (a smoothed skeleton point may sit a cell off the ridge); 0 for a point off the grid by more than a
     cell."""
-    largest = view.paint_distance_max3_m
-    cells = view.nearest_cells(points) + 1
-    rows, cols = largest.shape
-    inside = (cells[:, 0] >= 0) & (cells[:, 0] < rows) & (cells[:, 1] >= 0) & (cells[:, 1] < cols)
-    result = np.zeros(len(points))
-    result[inside] = largest[cells[inside, 0], cells[inside, 1]]
+    largest, inside = _at_cells(view.paint_distance_max3_m, view.nearest_cells(points) + 1)
+    result = largest.astype(float)
+    result[~inside] = 0.0
     return result
 
 

@@ -16,7 +16,7 @@ from common.track import Route
 from services.detector import floor
 from services.detector.floor import BirdsEye
 from services.detector.path import (BORDER_TRIM_CELLS, FREE, _arrival_heading, _heading, _length, _piece_labels,
-                                    _closed_paint, _pieces, _radius_along, _smoothed, arc_lengths, build_graph, lower_quartile, median,
+                                    _closed_paint, _painted, _pieces, _radius_along, _smoothed, arc_lengths, build_graph, lower_quartile, median,
                                     norms, row_gradient, skeleton, vector_length)
 from services.detector.pipeline import Capture, LineDetector
 from services.detector.settings import DetectorSettings
@@ -361,6 +361,15 @@ def test_pieces_on_the_paints_window_are_the_whole_grids_labels() -> None:
                     found = int(labels[r + dr, c + dc])
             expected.append(found)
         assert _piece_labels(view, view.to_floor(cells.astype(float))).tolist() == expected
+
+
+def test_painted_is_the_paint_at_each_cell_on_the_grid() -> None:
+    rng = np.random.default_rng(16)
+    paint = rng.random((30, 40)) < 0.4
+    view = BirdsEye(paint, np.ones_like(paint), 0.3, 0.2, 0.01)
+    cells = np.column_stack([rng.integers(-50, 80, 3000), rng.integers(-50, 90, 3000)])
+    expected = [bool(0 <= r < 30 and 0 <= c < 40 and paint[r, c]) for r, c in cells]
+    assert _painted(view, cells).tolist() == expected
 
 
 def test_radius_along_takes_the_widest_paint_next_to_each_point() -> None:
