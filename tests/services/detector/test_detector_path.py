@@ -15,9 +15,9 @@ from skimage.morphology import skeletonize
 from common.track import Route
 from services.detector import floor
 from services.detector.floor import BirdsEye
-from services.detector.path import (BORDER_TRIM_CELLS, FREE, _arrival_heading, _heading, _length, _piece_labels,
-                                    _closed_paint, _painted, _pieces, _radius_along, _smoothed, arc_lengths, build_graph, lower_quartile, median,
-                                    norms, row_gradient, skeleton, vector_length)
+from services.detector.path import (BORDER_TRIM_CELLS, FREE, _arrival_heading, _closed_paint, _heading, _length,
+                                    _painted, _piece_labels, _pieces, _radius_along, _smoothed, arc_lengths,
+                                    build_graph, lower_quartile, median, norms, row_gradient, skeleton, vector_length)
 from services.detector.pipeline import Capture, LineDetector
 from services.detector.settings import DetectorSettings
 
