@@ -326,8 +326,10 @@ def _chains(rest: np.ndarray, node_ids: np.ndarray, view: BirdsEye, origin: np.n
     index[flat] = np.arange(count)
     # table[i]: the indices of pixel i's skeleton neighbours in WALK_ORDER (-1: none there).
     table = index[flat[:, None] + np.array([dr * width + dc for dr, dc in WALK_ORDER])]
-    ends = np.flatnonzero(np.count_nonzero(table >= 0, axis=1) <= 1).tolist()
-    neighbour_rows = table.tolist()
+    present = table >= 0
+    ends = np.flatnonzero(np.count_nonzero(present, axis=1) <= 1).tolist()
+    # Each pixel's neighbours first (still in WALK_ORDER), then the -1s: the walk looks at no empty place.
+    neighbour_rows = np.take_along_axis(table, np.argsort(~present, axis=1, kind="stable"), axis=1).tolist()
     visited = [False] * count
 
     def walk(first: int) -> list[int]:
@@ -335,7 +337,9 @@ def _chains(rest: np.ndarray, node_ids: np.ndarray, view: BirdsEye, origin: np.n
         visited[first] = True
         while True:
             for j in neighbour_rows[current]:
-                if j >= 0 and not visited[j]:
+                if j < 0:
+                    return ordered  # no neighbour left unvisited
+                if not visited[j]:
                     break
             else:
                 return ordered
@@ -533,7 +537,9 @@ def _joined(view: BirdsEye, graph: Graph, sources: list, params: PathParams, rea
     whose free end may be a fold's vertex), not joins."""
     if not sources:
         return graph
-    headings = np.array([_end_heading(points, half_width) for _, _, points, _ in sources])
+    back_alongs = [arc_lengths(points[::-1]) for _, _, points, _ in sources]  # for the heading and the stretches
+    headings = np.array([_end_heading(points, half_width, along)
+                         for (_, _, points, _), along in zip(sources, back_alongs)])
     tips = _paint_ends(view, np.array([end for *_, end in sources]), headings, params.spur_m)
     landings = _landings(view, tips, headings, params)
     landed = np.flatnonzero(~np.isnan(landings[:, 0]))
@@ -550,13 +556,13 @@ def _joined(view: BirdsEye, graph: Graph, sources: list, params: PathParams, rea
     chain_label, node_label = _skeleton_labels(view, graph)
     if from_paint:
         # Where the border cuts a stripe its skeleton bends: no direction to look in.
-        backs = [_last_stretch(sources[i][2], GAP_HEADING_M) for i in across]
+        backs = [_last_stretch(sources[i][2], GAP_HEADING_M, back_alongs[i]) for i in across]
         inside = view.seen_at(np.vstack(backs), margin_cells=BORDER_TRIM_CELLS) if backs else np.zeros(0, bool)
         bounds = np.cumsum([0] + [len(back) for back in backs])
         across = [i for i, a, b in zip(across, bounds[:-1], bounds[1:]) if inside[a:b].all()]
     # A fold's vertex (a free end; the trace goes round it, not across) has paint wider than the line within
     # FOLD_PROBE_M of it: the ends with none there are not folds (one look at all of them; _wedge for the others).
-    stretches = [_last_stretch(sources[i][2], FOLD_PROBE_M[1]) for i in across]
+    stretches = [_last_stretch(sources[i][2], FOLD_PROBE_M[1], back_alongs[i]) for i in across]
     widest = np.maximum.reduceat(_radius_along(view, np.vstack(stretches)),
                                  np.cumsum([0] + [len(x) for x in stretches])[:-1]) if stretches else np.zeros(0)
     skeleton = _SkeletonPoints(graph, chain_label, node_label)
@@ -667,10 +673,11 @@ def _gap_join(view: BirdsEye, graph: Graph, params: PathParams, index: int, at_s
     return _GapJoin(index, at_start, best, frozenset((own, label)), vector_length(target - end))
 
 
-def _last_stretch(points: np.ndarray, length_m: float) -> np.ndarray:
-    """The points of a polyline within ``length_m`` (along it) of its last point."""
+def _last_stretch(points: np.ndarray, length_m: float, back_along: np.ndarray | None = None) -> np.ndarray:
+    """The points of a polyline within ``length_m`` (along it) of its last point (``back_along``: the distances back
+    along it from there, ``arc_lengths(points[::-1])``, if known)."""
     back = points[::-1]
-    along = arc_lengths(back)
+    along = arc_lengths(back) if back_along is None else back_along
     return back[along <= length_m]
 
 
@@ -932,11 +939,12 @@ def _arrival_heading(tail: np.ndarray, otherwise: float) -> float:
     return math.atan2(delta[1], delta[0])
 
 
-def _end_heading(points: np.ndarray, half_width: float) -> float:
+def _end_heading(points: np.ndarray, half_width: float, back_along: np.ndarray | None = None) -> float:
     """Direction (rad) a polyline arrives at its last point in, over GAP_HEADING_M before its last ``half_width``
-    (where a skeleton bends into a square end's corner), or as much of that as it has."""
+    (where a skeleton bends into a square end's corner), or as much of that as it has (``back_along``: as for
+    ``_last_stretch``)."""
     back = points[::-1]
-    along = arc_lengths(back)
+    along = arc_lengths(back) if back_along is None else back_along
     near = min(int(np.searchsorted(along, half_width)), len(back) - 2) if along[-1] > half_width + 0.03 else 0
     far = max(min(int(np.searchsorted(along, along[near] + GAP_HEADING_M)), len(back) - 1), near + 1)
     delta = back[near] - back[far]
