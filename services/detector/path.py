@@ -51,7 +51,8 @@ NEIGHBOURS_8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1
 
 def norms(vectors: np.ndarray) -> np.ndarray:
     """(N, 2) -> (N,) lengths: the values of np.linalg.norm(vectors, axis=1), with less overhead per call."""
-    return np.sqrt(np.einsum("ij,ij->i", vectors, vectors))
+    x, y = vectors[:, 0], vectors[:, 1]
+    return np.sqrt(x * x + y * y)
 
 
 def lower_quartile(values: np.ndarray) -> float:
@@ -1094,7 +1095,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
     fold_line = _leaving_fold(view, graph, index, exit_end, np.asarray(start, dtype=float), half_width, params) \
         if match >= 0.5 and half_width > 0 else None
     while total < params.max_length_m:
-        tail = np.vstack(pieces)
+        tail = np.concatenate(pieces)
         incoming = _arrival_heading(tail, start_direction)
         if exit_end != FREE:
             ways = [(c, at_start) for c, at_start in graph.node_chains[exit_end]
@@ -1143,14 +1144,14 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
         if chain_now is not None and half_width > 0:
             # A fold: the line's two legs side by side, meeting where the paint ends (a sharp hairpin). The way on
             # is the other leg, back past the start of the stripe.
-            before = np.vstack(pieces[:chain_piece]) if chain_piece > 0 else None
-            fold = _fold(view, graph, chain_now, np.vstack(pieces[chain_piece:]), painted_end, half_width, before,
+            before = np.concatenate(pieces[:chain_piece]) if chain_piece > 0 else None
+            fold = _fold(view, graph, chain_now, np.concatenate(pieces[chain_piece:]), painted_end, half_width, before,
                          start_direction, hint)
             if fold is not None and not _cut_by_border(view, painted_end, 2.0 * half_width):
                 loop, tip, normal, back_side = fold
                 # The node where the stripe began sits between the legs: the legs replace it.
                 pieces = pieces[:chain_piece - 1 if chain_piece > 0 and entry_node != FREE else chain_piece] + [loop]
-                total = _length(np.vstack(pieces))
+                total = _length(np.concatenate(pieces))
                 chain_now = None
                 if entry_node != FREE:
                     exit_end, fold_line = entry_node, (tip, normal, back_side)
@@ -1187,7 +1188,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
             pieces.append(landing)
             exit_end = FREE
             chain_now = None
-            total += _length(np.vstack([painted_end[None, :], landing]))
+            total += _length(np.concatenate([painted_end[None, :], landing]))
             continue
         visited.add(c)
         points, exit_end, entry_match = _enter(graph, c, k, incoming)
@@ -1214,7 +1215,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
         chain_now, chain_piece, entry_node = c, len(pieces), FREE
         pieces.append(points)
         total += _length(points) + vector_length(points[0] - painted_end)
-    points = unfold(_dedupe(np.vstack(pieces)))
+    points = unfold(_dedupe(np.concatenate(pieces)))
     if end_kind == "open":
         points = _trim_at_border(view, points)
     if near_node and hint is not None and not _runs_along(points, hint):
@@ -1297,7 +1298,7 @@ def _wedge(view: BirdsEye, points: np.ndarray, tip: np.ndarray, half_width: floa
     """(N,) how far each of ``points`` (a polyline ending at the paint's end ``tip``) lies between two legs of the
     line (half their centrelines' separation, m), when the paint there is a wedge narrowing to the tip: two legs
     side by side meeting at a sharp hairpin's vertex; None when it is a single stripe (an end, a gap)."""
-    full = np.vstack([points, tip[None, :]])
+    full = np.concatenate([points, tip[None, :]])
     to_tip = np.concatenate([np.cumsum(norms(step_vectors(full))[::-1])[::-1], [0.0]])[:-1]
     probe = (to_tip >= FOLD_PROBE_M[0]) & (to_tip <= FOLD_PROBE_M[1])
     if not probe.any():
@@ -1397,7 +1398,7 @@ def _fold(view: BirdsEye, graph: Graph, chain_index: int, walked: np.ndarray, ti
         vertex = walked[-1]
     near_leg = legs[near_side]
     back_leg = leg(chain, -near_side)[::-1]
-    return np.vstack([near_leg, vertex[None, :], back_leg]), tip, normal, -near_side
+    return np.concatenate([near_leg, vertex[None, :], back_leg]), tip, normal, -near_side
 
 
 def _back_side_from_memory(chain: np.ndarray, tip: np.ndarray, hint: np.ndarray | None,
@@ -1432,7 +1433,7 @@ def _back_side_from_memory(chain: np.ndarray, tip: np.ndarray, hint: np.ndarray 
 def _fold_axis(chain: np.ndarray, tip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(unit direction toward the tip, its left normal) of a fold's stripe (``chain`` ending near ``tip``), over its
     last 20 cm."""
-    to_tip = np.cumsum(norms(step_vectors(np.vstack([chain, tip[None, :]])))[::-1])[::-1]
+    to_tip = np.cumsum(norms(step_vectors(np.concatenate([chain, tip[None, :]])))[::-1])[::-1]
     far = int(np.argmin(np.abs(to_tip - min(0.2, float(to_tip[0])))))
     axis = tip - chain[far]
     axis = axis / max(vector_length(axis), 1e-9)
@@ -1528,7 +1529,7 @@ def _cut_before(points: np.ndarray, point: np.ndarray) -> np.ndarray:
     t = np.minimum(np.maximum(t, 0.0), 1.0)
     nearest = start + t[:, None] * vec
     i = int(np.argmin(norms(nearest - point)))
-    return np.vstack([nearest[i][None, :], points[i + 1:]])
+    return np.concatenate([nearest[i][None, :], points[i + 1:]])
 
 
 def unfold(points: np.ndarray, max_turn_deg: float = 160.0) -> np.ndarray:

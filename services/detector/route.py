@@ -165,7 +165,7 @@ def project(points: np.ndarray, point: np.ndarray) -> tuple[int, float, np.ndarr
 def cut_at(points: np.ndarray, point: np.ndarray) -> np.ndarray:
     """The polyline from ``point``'s projection on it onward."""
     i, _, nearest, _ = project(points, point)
-    return np.vstack([nearest[None, :], points[i + 1:]])
+    return np.concatenate([nearest[None, :], points[i + 1:]])
 
 
 class BranchChooser:
@@ -307,16 +307,16 @@ class RouteTracker:
             return RouteResult(resample(ahead, self.params.spacing_m), memory.end if memory else "open", False, None)
         points, end = self._join(view, traced, remembered)
         prefix = self._prefix(remembered, points)
-        full = unfold(np.vstack([prefix, points])) if len(prefix) else points
+        full = unfold(np.concatenate([prefix, points])) if len(prefix) else points
         # The vehicle's place on the path is looked for only up to the start of this frame's trace: further on the
         # path may come back past the vehicle (a hairpin's other leg).
         window = min(len(prefix) + 3, len(full))
         i, _, nearest, _ = project(full[:window], origin)
-        ahead = np.vstack([nearest[None, :], full[i + 1:]])
+        ahead = np.concatenate([nearest[None, :], full[i + 1:]])
         behind = _back(full[:i + 1], nearest, self.params.behind_m)
         published = resample(ahead, self.params.spacing_m)
         if pose.has_odometry:
-            kept = resample(np.vstack([behind, ahead]), self.params.spacing_m)
+            kept = resample(np.concatenate([behind, ahead]), self.params.spacing_m)
             self._memory = _Memory(frame.to_world(kept), end, stamp_ns)
         return RouteResult(published, end, True, decisions[-1] if decisions else None)
 
@@ -325,7 +325,7 @@ class RouteTracker:
         """Trace from the first remembered point from under the vehicle on that has paint in view nearby (and
         whose trace does not end where the memory goes on over seen paint, if a point further on has one)."""
         i, t, nearest, _ = project(remembered, np.zeros(2))
-        ahead = np.vstack([nearest[None, :], remembered[i + 1:]])  # cut_at(remembered, under the vehicle)
+        ahead = np.concatenate([nearest[None, :], remembered[i + 1:]])  # cut_at(remembered, under the vehicle)
         stations = resample(ahead, 0.05)
         # The way along the memory at a station, over 5 cm either side of it on the whole remembered path (the part
         # behind the vehicle too): over the end of the route what is left ahead is a centimetre, whose direction
@@ -345,7 +345,7 @@ class RouteTracker:
             found = trace(view, graph, start, direction, self.path_params, choose, width, cut_at(ahead, start))
             if found is not None:
                 if k > 0:
-                    found.points = np.vstack([ahead_until(ahead, start), found.points])
+                    found.points = np.concatenate([ahead_until(ahead, start), found.points])
                 if disputed is None:
                     if not (_ends_against_memory(view, found, ahead, start)
                             and self._join(view, found, remembered)[1] == "end"):
@@ -390,7 +390,7 @@ class RouteTracker:
         i, _, nearest, distance = project(remembered, points[0])
         if distance > 0.1:
             return np.zeros((0, 2))
-        return np.vstack([remembered[:i + 1], nearest[None, :]])[:-1]
+        return np.concatenate([remembered[:i + 1], nearest[None, :]])[:-1]
 
 
 FOLD_BACK_M = 0.15  # a remembered way on that comes back this far behind a trace's end: a fold the memory knew
@@ -449,7 +449,7 @@ def _point_along(points: np.ndarray, along: np.ndarray, station: float) -> np.nd
 
 def _back(points: np.ndarray, end: np.ndarray, length_m: float) -> np.ndarray:
     """The last ``length_m`` of the polyline ``points`` + ``end``, without ``end`` itself."""
-    full = np.vstack([points, end[None, :]])
+    full = np.concatenate([points, end[None, :]])
     steps = norms(step_vectors(full))
     from_end = np.concatenate([np.cumsum(steps[::-1])[::-1], [0.0]])
     keep = from_end <= length_m
@@ -464,7 +464,7 @@ def _paint_near(view: BirdsEye, r: int, c: int, radius: int = 3) -> bool:
 def ahead_until(ahead: np.ndarray, point: np.ndarray) -> np.ndarray:
     """The polyline ``ahead`` from its start up to (not including) ``point``'s projection."""
     i, _, nearest, _ = project(ahead, point)
-    return np.vstack([ahead[:i + 1], nearest[None, :]])[:-1]
+    return np.concatenate([ahead[:i + 1], nearest[None, :]])[:-1]
 
 
 def _wide(params: PathParams) -> PathParams:
