@@ -55,6 +55,12 @@ def norms(vectors: np.ndarray) -> np.ndarray:
     return np.sqrt(x * x + y * y)
 
 
+def row_dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, 2), (N, 2) -> (N,) each row's dot product: the values of np.einsum("ij,ij->i", a, b), with less overhead per
+    call."""
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]
+
+
 def lower_quartile(values: np.ndarray) -> float:
     """The values' 25th percentile: the value of ``np.quantile(values, 0.25)`` (its linear method, to the bit, for
     float32 and float64), for a fraction of its cost per call (one partition)."""
@@ -1268,7 +1274,7 @@ def _runs_along(points: np.ndarray, hint: np.ndarray) -> bool:
     along = arc_lengths(points)
     probe = points[along <= min(HINT_CHECK_M, hint_length)]
     start, vec = hint[:-1], step_vectors(hint)
-    lengths2 = np.maximum(np.einsum("ij,ij->i", vec, vec), 1e-12)
+    lengths2 = np.maximum(row_dots(vec, vec), 1e-12)
     t = np.clip(((probe[:, None, :] - start[None, :, :]) * vec[None, :, :]).sum(axis=2) / lengths2, 0.0, 1.0)
     gaps = np.linalg.norm(start[None, :, :] + t[:, :, None] * vec[None, :, :] - probe[:, None, :], axis=2)
     return bool(np.all(gaps.min(axis=1) <= HINT_GAP_M))
@@ -1412,10 +1418,10 @@ def _back_side_from_memory(chain: np.ndarray, tip: np.ndarray, hint: np.ndarray 
     if len(after) < 2 or _length(after) < 0.15 or vector_length(hint[k] - tip) > 0.1:
         return 0
     start, vec = after[:-1], step_vectors(after)
-    lengths2 = np.maximum(np.einsum("ij,ij->i", vec, vec), 1e-12)
+    lengths2 = np.maximum(row_dots(vec, vec), 1e-12)
 
     def gap(point: np.ndarray) -> float:
-        t = np.clip(np.einsum("ij,ij->i", point - start, vec) / lengths2, 0.0, 1.0)
+        t = np.clip(row_dots(point - start, vec) / lengths2, 0.0, 1.0)
         return float(np.min(norms(start + t[:, None] * vec - point)))
 
     to_tip = norms(chain - tip)
@@ -1474,10 +1480,10 @@ def _way_along(graph: Graph, ways: list[tuple[int, bool]], hint: np.ndarray) -> 
     if len(hint) < 2:
         return None
     start, vec = hint[:-1], step_vectors(hint)
-    lengths2 = np.maximum(np.einsum("ij,ij->i", vec, vec), 1e-12)
+    lengths2 = np.maximum(row_dots(vec, vec), 1e-12)
 
     def gap(point: np.ndarray) -> float:
-        t = np.clip(np.einsum("ij,ij->i", point - start, vec) / lengths2, 0.0, 1.0)
+        t = np.clip(row_dots(point - start, vec) / lengths2, 0.0, 1.0)
         return float(np.min(norms(start + t[:, None] * vec - point)))
 
     scored = []
@@ -1525,7 +1531,7 @@ def _trim_at_border(view: BirdsEye, points: np.ndarray) -> np.ndarray:
 def _cut_before(points: np.ndarray, point: np.ndarray) -> np.ndarray:
     """The polyline from ``point``'s projection on it onward."""
     start, vec = points[:-1], step_vectors(points)
-    t = np.einsum("ij,ij->i", point - start, vec) / np.maximum(np.einsum("ij,ij->i", vec, vec), 1e-12)
+    t = row_dots(point - start, vec) / np.maximum(row_dots(vec, vec), 1e-12)
     t = np.minimum(np.maximum(t, 0.0), 1.0)
     nearest = start + t[:, None] * vec
     i = int(np.argmin(norms(nearest - point)))
@@ -1541,7 +1547,7 @@ def unfold(points: np.ndarray, max_turn_deg: float = 160.0) -> np.ndarray:
         step = step_vectors(pts)
         a, b = step[:-1], step[1:]
         lengths = norms(step)
-        cos = np.einsum("ij,ij->i", a, b) / np.maximum(lengths[:-1] * lengths[1:], 1e-12)
+        cos = row_dots(a, b) / np.maximum(lengths[:-1] * lengths[1:], 1e-12)
         folds = np.nonzero(cos < limit)[0]
         if len(folds) == 0:
             break

@@ -33,7 +33,7 @@ import numpy as np
 
 from services.detector.floor import BirdsEye, CapturePose
 from services.detector.path import (BranchingPoint, PathParams, Trace, arc_lengths, build_graph, lower_quartile, norms,
-                                    step_vectors, trace, unfold, vector_length)
+                                    row_dots, step_vectors, trace, unfold, vector_length)
 
 log = logging.getLogger(__name__)
 
@@ -154,8 +154,8 @@ def project(points: np.ndarray, point: np.ndarray) -> tuple[int, float, np.ndarr
     if len(points) == 1:
         return 0, 0.0, points[0].copy(), vector_length(points[0] - point)
     start, vec = points[:-1], step_vectors(points)
-    lengths2 = np.maximum(np.einsum("ij,ij->i", vec, vec), 1e-12)
-    t = np.minimum(np.maximum(np.einsum("ij,ij->i", point - start, vec) / lengths2, 0.0), 1.0)
+    lengths2 = np.maximum(row_dots(vec, vec), 1e-12)
+    t = np.minimum(np.maximum(row_dots(point - start, vec) / lengths2, 0.0), 1.0)
     nearest = start + t[:, None] * vec
     distance = norms(nearest - point)
     i = int(np.argmin(distance))

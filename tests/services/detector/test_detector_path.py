@@ -17,7 +17,8 @@ from services.detector import floor
 from services.detector.floor import BirdsEye
 from services.detector.path import (BORDER_TRIM_CELLS, FREE, _arrival_heading, _closed_paint, _heading, _length,
                                     _painted, _piece_labels, _pieces, _radius_along, _smoothed, arc_lengths,
-                                    build_graph, lower_quartile, median, norms, row_gradient, skeleton, vector_length)
+                                    build_graph, lower_quartile, median, norms, row_dots, row_gradient, skeleton,
+                                    vector_length)
 from services.detector.pipeline import Capture, LineDetector
 from services.detector.settings import DetectorSettings
 
@@ -274,6 +275,8 @@ def test_polyline_helpers_are_numpys_to_the_bit() -> None:
         if rng.random() < 0.5:
             points = points[::-1]  # a reversed view, as the traces walk chains backwards
         assert np.array_equal(norms(points), np.linalg.norm(points, axis=1))
+        others = rng.normal(size=points.shape)
+        assert np.array_equal(row_dots(points, others), np.einsum("ij,ij->i", points, others))
         assert np.array_equal(arc_lengths(points),
                               np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))]))
         assert np.array_equal(row_gradient(points), np.gradient(points, axis=0))
