@@ -222,15 +222,13 @@ class BirdsEye:
         cells = self.nearest_cells(points_xy)
         rows, cols = self.seen.shape
         m = margin_cells
+        if not np.ndim(m):
+            return self._seen_boxes(cells, int(m))
         inside = (cells[:, 0] >= m) & (cells[:, 0] < rows - m) & (cells[:, 1] >= m) & (cells[:, 1] < cols - m)
         result = np.zeros(len(cells), bool)
         r, c = cells[inside, 0], cells[inside, 1]
-        if np.ndim(m):
-            m = m[inside]
-            boxed = bool(m.any())
-        else:
-            boxed = m != 0
-        if boxed:
+        m = m[inside]
+        if m.any():
             # The (2m + 1)^2 box around each cell is all seen: its count of seen cells from the summed-area table.
             table = self._seen_sums
             count = table[r + m + 1, c + m + 1] - table[r - m, c + m + 1] - table[r + m + 1, c - m] + table[r - m, c - m]
@@ -238,6 +236,21 @@ class BirdsEye:
         else:
             result[inside] = self.seen[r, c]
         return result
+
+    def _seen_boxes(self, cells: np.ndarray, m: int) -> np.ndarray:
+        """``seen_at`` of the (N, 2) int64 cells with one margin ``m`` for all: each read by one flat gather per
+        corner of its box in the summed-area table (a negative index read as unsigned fails the one bound)."""
+        rows, cols = self.seen.shape
+        if rows <= 2 * m or cols <= 2 * m:
+            return np.zeros(len(cells), bool)
+        top, left = cells[:, 0] - m, cells[:, 1] - m  # the box's first row and column
+        inside = (top.view(np.uint64) < rows - 2 * m) & (left.view(np.uint64) < cols - 2 * m)
+        width, k = cols + 1, 2 * m + 1
+        corner = np.where(inside, top * width + left, 0)
+        table = self._seen_sums.ravel()
+        count = table[corner + (k * width + k)] - table[corner + k] - table[corner + k * width] + table[corner]
+        inside &= count == k * k
+        return inside
 
     @functools.cached_property
     def _seen_sums(self) -> np.ndarray:

@@ -167,7 +167,7 @@ def test_seen_at_with_a_margin_per_point_is_seen_at_with_each_margin() -> None:
     seen[5:50, 10:70] = True
     seen[20:30, 30:40] = False  # a hole
     view = floor.BirdsEye(seen.copy(), seen, 0.6, 0.8, 0.01)
-    points = view.to_floor(rng.uniform(-2, 82, size=(400, 2)))
+    points = view.to_floor(np.vstack([rng.uniform(-2, 82, size=(380, 2)), rng.uniform(-500, 500, size=(20, 2))]))
     margins = rng.integers(0, 7, size=400)
     each = np.array([view.seen_at(p[None, :], margin_cells=int(m))[0] for p, m in zip(points, margins)])
     assert np.array_equal(view.seen_at(points, margin_cells=margins), each)
