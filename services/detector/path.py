@@ -1304,8 +1304,8 @@ def _wedge(view: BirdsEye, points: np.ndarray, tip: np.ndarray, half_width: floa
     """(N,) how far each of ``points`` (a polyline ending at the paint's end ``tip``) lies between two legs of the
     line (half their centrelines' separation, m), when the paint there is a wedge narrowing to the tip: two legs
     side by side meeting at a sharp hairpin's vertex; None when it is a single stripe (an end, a gap)."""
-    full = np.concatenate([points, tip[None, :]])
-    to_tip = np.concatenate([np.cumsum(norms(step_vectors(full))[::-1])[::-1], [0.0]])[:-1]
+    # Each point's distance along the polyline to the tip: the steps from it on, summed from the tip back.
+    to_tip = np.cumsum(norms(step_vectors(np.concatenate([points, tip[None, :]])))[::-1])[::-1]
     probe = (to_tip >= FOLD_PROBE_M[0]) & (to_tip <= FOLD_PROBE_M[1])
     if not probe.any():
         return None

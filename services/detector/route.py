@@ -140,9 +140,11 @@ def resample(points: np.ndarray, spacing_m: float) -> np.ndarray:
     if along[-1] <= 1e-9:
         return points[:1].copy()
     count = max(1, int(math.floor(along[-1] / spacing_m + 1e-9)))
-    stations = np.append(np.arange(count + 1) * spacing_m, along[-1]) if along[-1] - count * spacing_m > 1e-3 \
-        else np.arange(count + 1) * spacing_m
-    stations = np.minimum(stations, along[-1])
+    last = along[-1] - count * spacing_m > 1e-3  # the end is a station of its own
+    stations = np.empty(count + 1 + last)
+    stations[:count + 1] = np.arange(count + 1) * spacing_m
+    stations[count + 1:] = along[-1]
+    np.minimum(stations, along[-1], out=stations)
     resampled = np.empty((len(stations), 2))
     resampled[:, 0] = np.interp(stations, along, points[:, 0])
     resampled[:, 1] = np.interp(stations, along, points[:, 1])
