@@ -335,7 +335,7 @@ def _chains(rest: np.ndarray, node_ids: np.ndarray, view: BirdsEye, origin: np.n
     table = index[flat[:, None] + np.array([dr * width + dc for dr, dc in WALK_ORDER])]
     present = table >= 0
     ends = np.flatnonzero(np.count_nonzero(present, axis=1) <= 1).tolist()
-    # Each pixel's neighbours first (still in WALK_ORDER), then the -1s: the walk looks at no empty place.
+    # Each pixel's neighbours first (still in WALK_ORDER), then the -1s: the walk stops at the first -1.
     neighbour_rows = np.take_along_axis(table, np.argsort(~present, axis=1, kind="stable"), axis=1).tolist()
     visited = [False] * count
 
