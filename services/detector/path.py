@@ -277,9 +277,9 @@ def _cut_forks(view: BirdsEye, junction: np.ndarray, distance: np.ndarray, origi
     paint's edge, cells); a fork that is a node there makes the stripe a branching point's short branch, or, where
     its node takes in what is left of the stripe, loses the stripe (a T's stem under a vehicle braking over it)."""
     cut = np.zeros_like(junction)
+    if not junction.any():
+        return cut  # most frames: a stripe's skeleton without a fork (np.argwhere costs more than this look)
     rc = np.argwhere(junction)
-    if len(rc) == 0:
-        return cut
     margins = np.ceil(distance[rc[:, 0], rc[:, 1]]).astype(int) + CUT_FORK_SLACK_CELLS
     near_border = ~view.seen_at(view.to_floor((rc + origin).astype(float)), margin_cells=margins)
     cut[rc[near_border, 0], rc[near_border, 1]] = True
