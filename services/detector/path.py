@@ -936,7 +936,7 @@ def _arrival_heading(tail: np.ndarray, otherwise: float) -> float:
     if len(tail) < 2:
         return otherwise
     lengths = norms(step_vectors(tail))
-    if not float(np.sum(lengths)) > 0.03:  # _length(tail)
+    if not float(lengths.sum()) > 0.03:  # _length(tail)
         return otherwise
     along = np.empty(len(tail))
     along[0] = 0.0
@@ -981,7 +981,7 @@ def _paint_end(view: BirdsEye, point: np.ndarray, direction: float, reach_m: flo
     cells = view.nearest_cells(point + distances[:, None] * unit)
     painted = _painted(view, cells)
     # The first probe off the paint (or out of the grid) ends it: the paint reaches the probe before that one.
-    reach = int(np.argmin(painted)) if not painted.all() else len(painted)
+    reach = int(painted.argmin()) if not painted.all() else len(painted)
     return point if reach == 0 else point + distances[reach - 1] * unit
 
 
@@ -1007,7 +1007,7 @@ def _runs_out_of_view(view: BirdsEye, point: np.ndarray, direction: float, reach
     distances = _fan_steps(view.cell_m, reach_m)
     units = np.array([[math.cos(direction + offset), math.sin(direction + offset)] for offset in (-0.35, 0.0, 0.35)])
     probes = point + distances[None, :, None] * units[:, None, :]
-    return not bool(np.all(view.seen_at(probes.reshape(-1, 2), margin_cells=2)))
+    return not bool(view.seen_at(probes.reshape(-1, 2), margin_cells=2).all())
 
 
 @functools.lru_cache(maxsize=16)
@@ -1033,7 +1033,7 @@ def nearest_on_chains(graph: Graph, point: np.ndarray, direction: float | None =
         if unit is not None and len(chain.points) >= 2:
             tangents, lengths = chain.tangents
             cost = distances + MISALIGNED_COST_M * (1.0 - np.abs(tangents @ unit) / lengths)
-        k = int(np.argmin(cost))
+        k = int(cost.argmin())
         if cost[k] < best_cost:
             best, best_cost = (index, k, float(distances[k])), float(cost[k])
     return best
@@ -1422,7 +1422,7 @@ def _back_side_from_memory(chain: np.ndarray, tip: np.ndarray, hint: np.ndarray 
 
     def gap(point: np.ndarray) -> float:
         t = np.clip(row_dots(point - start, vec) / lengths2, 0.0, 1.0)
-        return float(np.min(norms(start + t[:, None] * vec - point)))
+        return float(norms(start + t[:, None] * vec - point).min())
 
     to_tip = norms(chain - tip)
     gaps = {}
@@ -1484,7 +1484,7 @@ def _way_along(graph: Graph, ways: list[tuple[int, bool]], hint: np.ndarray) -> 
 
     def gap(point: np.ndarray) -> float:
         t = np.clip(row_dots(point - start, vec) / lengths2, 0.0, 1.0)
-        return float(np.min(norms(start + t[:, None] * vec - point)))
+        return float(norms(start + t[:, None] * vec - point).min())
 
     scored = []
     for c, at_start in ways:
@@ -1534,7 +1534,7 @@ def _cut_before(points: np.ndarray, point: np.ndarray) -> np.ndarray:
     t = row_dots(point - start, vec) / np.maximum(row_dots(vec, vec), 1e-12)
     t = np.minimum(np.maximum(t, 0.0), 1.0)
     nearest = start + t[:, None] * vec
-    i = int(np.argmin(norms(nearest - point)))
+    i = int(norms(nearest - point).argmin())
     return np.concatenate([nearest[i][None, :], points[i + 1:]])
 
 
@@ -1556,7 +1556,7 @@ def unfold(points: np.ndarray, max_turn_deg: float = 160.0) -> np.ndarray:
 
 
 def _length(points: np.ndarray) -> float:
-    return float(np.sum(norms(step_vectors(points)))) if len(points) > 1 else 0.0
+    return float(norms(step_vectors(points)).sum()) if len(points) > 1 else 0.0
 
 
 def _dedupe(points: np.ndarray) -> np.ndarray:
@@ -1617,7 +1617,7 @@ def _bridge(view: BirdsEye, graph: Graph, point: np.ndarray, direction: float, v
         points = np.vstack([graph.chains[index].points for index in candidates])
         owner = np.repeat(np.arange(len(candidates)), [len(graph.chains[index].points) for index in candidates])
         gaps = norms(points - landing)
-        nearest = int(np.argmin(gaps))  # the first of equals: the lowest chain index, then its first point
+        nearest = int(gaps.argmin())  # the first of equals: the lowest chain index, then its first point
         if gaps[nearest] <= 0.07:
             first = int(np.searchsorted(owner, owner[nearest]))
             index, k = candidates[owner[nearest]], nearest - first
@@ -1654,7 +1654,7 @@ def _landings(view: BirdsEye, points: np.ndarray, directions: np.ndarray, params
     probes = points[:, None, :] + distances[None, :, None] * units[:, None, :] + offsets[None, :, None] * normals[:, None, :]
     painted = _painted(view, view.nearest_cells(probes.reshape(-1, 2))).reshape(len(points), -1)
     # The fan is ordered by distance, then by offset from the axis: the first hit is the nearest paint ahead.
-    first = np.argmax(painted, axis=1)
+    first = painted.argmax(axis=1)
     landings = probes[np.arange(len(points)), first]
     landings[~painted.any(axis=1)] = np.nan
     return landings
@@ -1666,7 +1666,7 @@ def _paint_ends(view: BirdsEye, points: np.ndarray, directions: np.ndarray, reac
     distances = _steps_ahead(view.cell_m, reach_m)
     probes = points[:, None, :] + distances[None, :, None] * units[:, None, :]
     painted = _painted(view, view.nearest_cells(probes.reshape(-1, 2))).reshape(len(points), -1)
-    reach = np.where(painted.all(axis=1), len(distances), np.argmin(painted, axis=1))
+    reach = np.where(painted.all(axis=1), len(distances), painted.argmin(axis=1))
     return points + np.where(reach > 0, distances[np.maximum(reach - 1, 0)], 0.0)[:, None] * units
 
 

@@ -160,7 +160,7 @@ def project(points: np.ndarray, point: np.ndarray) -> tuple[int, float, np.ndarr
     t = np.minimum(np.maximum(row_dots(point - start, vec) / lengths2, 0.0), 1.0)
     nearest = start + t[:, None] * vec
     distance = norms(nearest - point)
-    i = int(np.argmin(distance))
+    i = int(distance.argmin())
     return i, float(t[i]), nearest[i], float(distance[i])
 
 
@@ -399,7 +399,7 @@ FOLD_BACK_M = 0.15  # a remembered way on that comes back this far behind a trac
 
 
 def _length(points: np.ndarray) -> float:
-    return float(np.sum(norms(step_vectors(points)))) if len(points) > 1 else 0.0
+    return float(norms(step_vectors(points)).sum()) if len(points) > 1 else 0.0
 
 
 def _turns_back(points: np.ndarray, rest: np.ndarray) -> bool:
