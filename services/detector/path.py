@@ -1648,8 +1648,9 @@ def _landing(view: BirdsEye, point: np.ndarray, direction: float, params: PathPa
 
 def _landings(view: BirdsEye, points: np.ndarray, directions: np.ndarray, params: PathParams) -> np.ndarray:
     """(S, 2): for each of the (S, 2) points and (S,) directions (rad), ``_landing`` (NaN where none)."""
-    units = np.column_stack([np.cos(directions), np.sin(directions)])
-    normals = np.column_stack([-units[:, 1], units[:, 0]])
+    units = _units(directions)
+    normals = np.empty_like(units)
+    normals[:, 0], normals[:, 1] = -units[:, 1], units[:, 0]
     distances, offsets, _ = _bridge_fan(view.cell_m, params.gap_m)
     probes = points[:, None, :] + distances[None, :, None] * units[:, None, :] + offsets[None, :, None] * normals[:, None, :]
     painted = _painted(view, view.nearest_cells(probes.reshape(-1, 2))).reshape(len(points), -1)
@@ -1660,9 +1661,16 @@ def _landings(view: BirdsEye, points: np.ndarray, directions: np.ndarray, params
     return landings
 
 
+def _units(directions: np.ndarray) -> np.ndarray:
+    """(S,) directions (rad) -> (S, 2) unit vectors (cos, sin)."""
+    units = np.empty((len(directions), 2))
+    units[:, 0], units[:, 1] = np.cos(directions), np.sin(directions)
+    return units
+
+
 def _paint_ends(view: BirdsEye, points: np.ndarray, directions: np.ndarray, reach_m: float) -> np.ndarray:
     """(S, 2): for each of the (S, 2) points and (S,) directions (rad), ``_paint_end``."""
-    units = np.column_stack([np.cos(directions), np.sin(directions)])
+    units = _units(directions)
     distances = _steps_ahead(view.cell_m, reach_m)
     probes = points[:, None, :] + distances[None, :, None] * units[:, None, :]
     painted = _painted(view, view.nearest_cells(probes.reshape(-1, 2))).reshape(len(points), -1)
