@@ -715,7 +715,7 @@ def _sides_across(view: BirdsEye, graph: Graph, c: int, k: int, incoming: float,
         if len(points) < 2 or (end == FREE and length < width):
             continue
         steps = norms(step_vectors(points))
-        far = min(int(np.searchsorted(np.cumsum(steps), params.branch_probe_m)) + 1, len(points) - 1)
+        far = min(int(steps.cumsum().searchsorted(params.branch_probe_m)) + 1, len(points) - 1)
         direction = math.atan2(*(points[far] - points[0])[::-1])
         out_of_view = end == FREE and _runs_out_of_view(view, points[-1], _heading(points, True, 0.1), 0.05)
         sides.append((points, end, Branch(direction, _wrap(direction - incoming), length, out_of_view)))
@@ -925,7 +925,7 @@ def _heading(points: np.ndarray, at_end: bool, reach_m: float) -> float:
     (``at_end``), or leaving its first."""
     pts = points[::-1] if at_end else points
     along = arc_lengths(pts)
-    k = min(max(int(np.searchsorted(along, reach_m)), 1), len(pts) - 1)
+    k = min(max(int(along.searchsorted(reach_m)), 1), len(pts) - 1)
     delta = pts[0] - pts[k] if at_end else pts[k] - pts[0]
     return math.atan2(delta[1], delta[0])
 
@@ -941,7 +941,7 @@ def _arrival_heading(tail: np.ndarray, otherwise: float) -> float:
     along = np.empty(len(tail))
     along[0] = 0.0
     np.cumsum(lengths[::-1], out=along[1:])  # arc_lengths(tail[::-1])
-    k = min(max(int(np.searchsorted(along, 0.15)), 1), len(tail) - 1)
+    k = min(max(int(along.searchsorted(0.15)), 1), len(tail) - 1)
     delta = tail[-1] - tail[-1 - k]
     return math.atan2(delta[1], delta[0])
 
@@ -952,8 +952,8 @@ def _end_heading(points: np.ndarray, half_width: float, back_along: np.ndarray |
     ``_last_stretch``)."""
     back = points[::-1]
     along = arc_lengths(back) if back_along is None else back_along
-    near = min(int(np.searchsorted(along, half_width)), len(back) - 2) if along[-1] > half_width + 0.03 else 0
-    far = max(min(int(np.searchsorted(along, along[near] + GAP_HEADING_M)), len(back) - 1), near + 1)
+    near = min(int(along.searchsorted(half_width)), len(back) - 2) if along[-1] > half_width + 0.03 else 0
+    far = max(min(int(along.searchsorted(along[near] + GAP_HEADING_M)), len(back) - 1), near + 1)
     delta = back[near] - back[far]
     return math.atan2(delta[1], delta[0])
 
@@ -1054,7 +1054,7 @@ def _enter(graph: Graph, index: int, k: int, direction: float) -> tuple[np.ndarr
             options.append((points, end, match))
             continue
         steps = norms(step_vectors(points))
-        j = min(int(np.searchsorted(np.cumsum(steps), 0.1)) + 1, len(points) - 1)
+        j = min(int(steps.cumsum().searchsorted(0.1)) + 1, len(points) - 1)
         delta = points[j] - points[0]
         options.append((points, end, float(delta @ unit / max(vector_length(delta), 1e-9))))
     return max(options, key=lambda option: option[2])
@@ -1305,7 +1305,7 @@ def _wedge(view: BirdsEye, points: np.ndarray, tip: np.ndarray, half_width: floa
     line (half their centrelines' separation, m), when the paint there is a wedge narrowing to the tip: two legs
     side by side meeting at a sharp hairpin's vertex; None when it is a single stripe (an end, a gap)."""
     # Each point's distance along the polyline to the tip: the steps from it on, summed from the tip back.
-    to_tip = np.cumsum(norms(step_vectors(np.concatenate([points, tip[None, :]])))[::-1])[::-1]
+    to_tip = norms(step_vectors(np.concatenate([points, tip[None, :]])))[::-1].cumsum()[::-1]
     probe = (to_tip >= FOLD_PROBE_M[0]) & (to_tip <= FOLD_PROBE_M[1])
     if not probe.any():
         return None
@@ -1439,7 +1439,7 @@ def _back_side_from_memory(chain: np.ndarray, tip: np.ndarray, hint: np.ndarray 
 def _fold_axis(chain: np.ndarray, tip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(unit direction toward the tip, its left normal) of a fold's stripe (``chain`` ending near ``tip``), over its
     last 20 cm."""
-    to_tip = np.cumsum(norms(step_vectors(np.concatenate([chain, tip[None, :]])))[::-1])[::-1]
+    to_tip = norms(step_vectors(np.concatenate([chain, tip[None, :]])))[::-1].cumsum()[::-1]
     far = int(np.argmin(np.abs(to_tip - min(0.2, float(to_tip[0])))))
     axis = tip - chain[far]
     axis = axis / max(vector_length(axis), 1e-9)
@@ -1509,7 +1509,7 @@ def _way_on_side(graph: Graph, node: int, ways: list[tuple[int, bool]],
     for c, at_start in ways:
         points = _oriented(graph.chains[c], at_start)
         along = arc_lengths(points)
-        probe = points[min(int(np.searchsorted(along, 0.1)), len(points) - 1)]
+        probe = points[min(int(along.searchsorted(0.1)), len(points) - 1)]
         offset = side * float((probe - tip) @ normal)
         if offset > best_offset:
             best, best_offset = (c, at_start), offset
@@ -1548,7 +1548,7 @@ def unfold(points: np.ndarray, max_turn_deg: float = 160.0) -> np.ndarray:
         a, b = step[:-1], step[1:]
         lengths = norms(step)
         cos = row_dots(a, b) / np.maximum(lengths[:-1] * lengths[1:], 1e-12)
-        folds = np.nonzero(cos < limit)[0]
+        folds = (cos < limit).nonzero()[0]
         if len(folds) == 0:
             break
         pts = np.delete(pts, folds[0] + 1, axis=0)
@@ -1573,8 +1573,8 @@ def _branch(view: BirdsEye, graph: Graph, chain_index: int, at_start: bool, inco
     length = chain.length_m
     along = arc_lengths(points)
     # From a little way out of the node (the skeleton bends inside it) to branch_probe_m along the branch.
-    near = min(int(np.searchsorted(along, 0.04)), len(points) - 2)
-    far = max(min(int(np.searchsorted(along, params.branch_probe_m)), len(points) - 1), near + 1)
+    near = min(int(along.searchsorted(0.04)), len(points) - 2)
+    far = max(min(int(along.searchsorted(params.branch_probe_m)), len(points) - 1), near + 1)
     delta = points[far] - points[near]
     direction = math.atan2(delta[1], delta[0])
     far_end = chain.end if at_start else chain.start
@@ -1619,7 +1619,7 @@ def _bridge(view: BirdsEye, graph: Graph, point: np.ndarray, direction: float, v
         gaps = norms(points - landing)
         nearest = int(gaps.argmin())  # the first of equals: the lowest chain index, then its first point
         if gaps[nearest] <= 0.07:
-            first = int(np.searchsorted(owner, owner[nearest]))
+            first = int(owner.searchsorted(owner[nearest]))
             index, k = candidates[owner[nearest]], nearest - first
             return index, k, graph.chains[index].points[k][None, :]
     if _same_blob(view, point, landing):

@@ -453,7 +453,7 @@ def _back(points: np.ndarray, end: np.ndarray, length_m: float) -> np.ndarray:
     """The last ``length_m`` of the polyline ``points`` + ``end``, without ``end`` itself."""
     full = np.concatenate([points, end[None, :]])
     steps = norms(step_vectors(full))
-    from_end = np.concatenate([np.cumsum(steps[::-1])[::-1], [0.0]])
+    from_end = np.concatenate([steps[::-1].cumsum()[::-1], [0.0]])
     keep = from_end <= length_m
     return full[keep][:-1]
 
