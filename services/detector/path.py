@@ -358,9 +358,10 @@ def _chains(rest: np.ndarray, node_ids: np.ndarray, view: BirdsEye, origin: np.n
     for first in ends:
         if not visited[first]:
             chains.append(walk(first))
-    for first in range(count):  # what is left are loops without an end
-        if not visited[first]:
-            chains.append(walk(first))
+    if sum(len(ordered) for ordered in chains) < count:
+        for first in range(count):  # what is left are loops without an end
+            if not visited[first]:
+                chains.append(walk(first))
     # Each chain's two end pixels: the first node among their neighbours, in NEIGHBOURS_8's order, or FREE.
     padded_nodes = np.full((rows + 2, width), -1, np.int64)
     padded_nodes[1:-1, 1:-1] = node_ids
@@ -383,7 +384,10 @@ def _smoothed(points: np.ndarray, chains: list[list[int]], window: int = 5) -> l
     smooth = None
     if long:
         # Every chain padded by its end points, end to end: a sum over a window never mixes two chains' points.
-        padded = points[[i for ordered in long for i in [ordered[0]] * half + ordered + [ordered[-1]] * half]]
+        index: list[int] = []
+        for ordered in long:
+            index += [ordered[0]] * half + ordered + [ordered[-1]] * half
+        padded = points[index]
         count = len(padded) - 2 * half
         smooth = weight * padded[:count]
         for k in range(1, window):
