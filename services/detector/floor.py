@@ -208,7 +208,8 @@ class BirdsEye:
 
     def nearest_cells(self, points_xy: np.ndarray) -> np.ndarray:
         """(N, 2) floor (x, y) m -> (N, 2) int (row, col) of the cells they lie in (``to_cells`` rounded)."""
-        rc = (self._top_left - np.asarray(points_xy, dtype=float).reshape(-1, 2)) / self.cell_m
+        rc = self._top_left - np.asarray(points_xy, dtype=float).reshape(-1, 2)
+        rc /= self.cell_m
         rc -= 0.5
         return np.rint(rc, out=rc).astype(int)
 
