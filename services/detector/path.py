@@ -51,7 +51,14 @@ NEIGHBOURS_8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1
 
 def norms(vectors: np.ndarray) -> np.ndarray:
     """(N, 2) -> (N,) lengths: the values of np.linalg.norm(vectors, axis=1), with less overhead per call."""
-    return np.sqrt(np.einsum("ij,ij->i", vectors, vectors))
+    x, y = vectors[:, 0], vectors[:, 1]
+    return np.sqrt(x * x + y * y)
+
+
+def row_dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, 2), (N, 2) -> (N,) each row's dot product: the values of np.einsum("ij,ij->i", a, b), with less overhead per
+    call."""
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]
 
 
 def lower_quartile(values: np.ndarray) -> float:
@@ -70,9 +77,45 @@ def lower_quartile(values: np.ndarray) -> float:
     return float(values.dtype.type(value))
 
 
+def median(values: np.ndarray) -> float:
+    """The values' median: the value of ``np.median(values)`` (to the bit, for float32 and float64), for a fraction
+    of its cost per call (one partition); ``values`` not empty."""
+    values = np.asarray(values)
+    half = len(values) // 2
+    if len(values) % 2:
+        return float(np.partition(values, half)[half])
+    ordered = np.partition(values, (half - 1, half))
+    # np.median's mean of the middle two, in the values' own precision
+    return float((ordered[half - 1] + ordered[half]) / values.dtype.type(2))
+
+
 def step_vectors(points: np.ndarray) -> np.ndarray:
     """(N, 2) polyline -> (N - 1, 2) steps from each point to the next (np.diff along axis 0)."""
     return points[1:] - points[:-1]
+
+
+def arc_lengths(points: np.ndarray) -> np.ndarray:
+    """(N, 2) polyline -> (N,) distance along it from its first point to each point (0 first)."""
+    along = np.empty(max(len(points), 1))  # [0.0] for no points too
+    along[0] = 0.0
+    np.cumsum(norms(step_vectors(points)), out=along[1:])
+    return along
+
+
+def vector_length(vector: np.ndarray) -> float:
+    """The length of a (2,) vector: the value of np.linalg.norm(vector), with less overhead per call."""
+    x, y = vector.tolist()
+    return math.sqrt(x * x + y * y)
+
+
+def row_gradient(points: np.ndarray) -> np.ndarray:
+    """(N, 2), N >= 2 -> (N, 2): the values of np.gradient(points, axis=0) (central differences inside, one-sided at
+    the ends), with less overhead per call."""
+    gradient = np.empty_like(points)
+    gradient[1:-1] = (points[2:] - points[:-2]) / 2.0
+    gradient[0] = points[1] - points[0]
+    gradient[-1] = points[-1] - points[-2]
+    return gradient
 
 
 @dataclass(frozen=True)
@@ -110,7 +153,7 @@ class Chain:
     @functools.cached_property
     def tangents(self) -> tuple[np.ndarray, np.ndarray]:
         """((N, 2) tangents (np.gradient along the chain), (N,) their lengths, at least 1e-9); N >= 2."""
-        tangents = np.gradient(self.points, axis=0)
+        tangents = row_gradient(self.points)
         return tangents, np.maximum(norms(tangents), 1e-9)
 
 
@@ -171,34 +214,25 @@ def skeleton(paint: np.ndarray) -> np.ndarray:
     return skeletonize(closed.astype(bool))
 
 
-def _paint_window(paint: np.ndarray, margin: int) -> tuple[int, int, int, int] | None:
-    """(row0, row1, col0, col1): the paint's bounding box grown by ``margin`` cells (clipped to the grid), its
-    first row and column even; None without paint."""
-    rows = np.flatnonzero(paint.any(axis=1))
-    if len(rows) == 0:
-        return None
-    cols = np.flatnonzero(paint.any(axis=0))
-    # Even offsets keep OpenCV's 2x2-block labelling scan in step with the whole grid's: the same node numbers.
-    row0, col0 = max(int(rows[0]) - margin, 0), max(int(cols[0]) - margin, 0)
-    row0, col0 = row0 - row0 % 2, col0 - col0 % 2
-    return row0, min(int(rows[-1]) + margin + 1, paint.shape[0]), col0, min(int(cols[-1]) + margin + 1, paint.shape[1])
-
-
 def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None = None) -> Graph:
     """The skeleton graph of the view's paint, spurs dropped (not a fold's stripe: ``line_width_m``, the line's
     width where known better than from this frame alone, tells a fold from a spur)."""
     radius = max(1, int(round(params.cluster_m / view.cell_m / 2)))
     # Everything below is local (a closing, a 3x3 thinning, a dilation by ``radius``, distances inside the paint):
     # on the paint's bounding box with a bare margin wider than all of them it is the same as on the whole grid.
-    window = _paint_window(view.paint, radius + 3)
+    window = view.paint_window(radius + 3)
     if window is None:
         return Graph([], np.zeros((0, 2)), [])
     row0, row1, col0, col1 = window
     paint = view.paint[row0:row1, col0:col1]
     origin = np.array([row0, col0])
-    skel = skeleton(paint)
+    # The skeleton of the closed paint on its own tighter window (the thinning removes only paint): this window's.
+    skel = np.zeros(paint.shape, bool)
+    (top, bottom, left, right), closed = _closed_paint(view)
+    skel[top - row0:bottom - row0, left - col0:right - col0] = skeletonize(closed.astype(bool))
     skel_u8 = skel.astype(np.uint8)
-    neighbours = cv2.filter2D(skel_u8, -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT) - skel_u8
+    # Each pixel's count of skeleton pixels in its 3 x 3 box (an unnormalised box filter: exact sums), less its own.
+    neighbours = cv2.boxFilter(skel_u8, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT) - skel_u8
     distance = cv2.distanceTransform(paint.astype(np.uint8), cv2.DIST_L2, 3)
     junction = skel & (neighbours >= 3)
     junction &= ~_cut_forks(view, junction, distance, origin)
@@ -220,12 +254,12 @@ def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None =
     chains = [chain for chain in _chains(rest, node_ids, view, origin) if len(chain.points) >= 2]
     # The line's width: twice the median distance from the skeleton to the paint's edge. A sharp corner's skeleton
     # has a spur into the corner up to about twice the width long (a hairpin of 150 degrees: 1.6 widths).
-    width_m = 2.0 * float(np.median(distance[skel])) * view.cell_m if skel.any() else 0.0
+    width_m = 2.0 * median(distance[skel]) * view.cell_m if skel.any() else 0.0
     spur_m = max(params.spur_m, SPUR_WIDTHS * width_m)
     chains = _without_cut_slivers(chains, view, spur_m)
     # Where two legs of the line lie side by side (a sharp hairpin's vertex) the paint is wider than the line: the
     # line's own width is the lower quartile of the skeleton's distance to the edge, off the view's border (which cuts).
-    inner = skel & view.seen_at_cells(BORDER_TRIM_CELLS)[row0:row1, col0:col1]
+    inner = skel & view.seen_at_cells(BORDER_TRIM_CELLS, window)
     inner = _off_skeleton_ends(inner, skel & (neighbours == 1), distance)
     stripe_m = 2.0 * lower_quartile(distance[inner]) * view.cell_m if inner.any() else width_m
     fold_half_width = 0.5 * (line_width_m if line_width_m else stripe_m)
@@ -244,9 +278,9 @@ def _cut_forks(view: BirdsEye, junction: np.ndarray, distance: np.ndarray, origi
     paint's edge, cells); a fork that is a node there makes the stripe a branching point's short branch, or, where
     its node takes in what is left of the stripe, loses the stripe (a T's stem under a vehicle braking over it)."""
     cut = np.zeros_like(junction)
+    if not junction.any():
+        return cut  # most frames: a stripe's skeleton without a fork (np.argwhere costs more than this look)
     rc = np.argwhere(junction)
-    if len(rc) == 0:
-        return cut
     margins = np.ceil(distance[rc[:, 0], rc[:, 1]]).astype(int) + CUT_FORK_SLACK_CELLS
     near_border = ~view.seen_at(view.to_floor((rc + origin).astype(float)), margin_cells=margins)
     cut[rc[near_border, 0], rc[near_border, 1]] = True
@@ -264,10 +298,13 @@ def _without_cut_slivers(chains: list[Chain], view: BirdsEye, spur_m: float) -> 
         return chains
     points = np.vstack([chain.points for chain in chains])
     owner = np.repeat(np.arange(len(chains)), [len(chain.points) for chain in chains])
+    # Which short chains have a point inside the border's trim: one look at all their points.
+    inside = view.seen_at(np.vstack([chains[i].points for i in short]), margin_cells=BORDER_TRIM_CELLS + 2)
+    in_view = np.logical_or.reduceat(inside, np.cumsum([0] + [len(chains[i].points) for i in short[:-1]])).tolist()
     dropped = set()
-    for i in short:
+    for i, seen in zip(short, in_view):
         chain = chains[i]
-        if not view.seen_at(chain.points, margin_cells=BORDER_TRIM_CELLS + 2).any():
+        if not seen:
             dropped.add(i)
             continue
         others = points[owner != i]
@@ -285,7 +322,7 @@ def _off_skeleton_ends(inner: np.ndarray, ends: np.ndarray, distance: np.ndarray
     Unchanged when too little would be left."""
     if not ends.any() or not inner.any():
         return inner
-    reach = int(round(float(np.median(distance[inner]))))
+    reach = int(round(median(distance[inner])))
     if reach < 1:
         return inner
     disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
@@ -313,26 +350,20 @@ def _chains(rest: np.ndarray, node_ids: np.ndarray, view: BirdsEye, origin: np.n
     index[flat] = np.arange(count)
     # table[i]: the indices of pixel i's skeleton neighbours in WALK_ORDER (-1: none there).
     table = index[flat[:, None] + np.array([dr * width + dc for dr, dc in WALK_ORDER])]
-    ends = np.flatnonzero(np.count_nonzero(table >= 0, axis=1) <= 1).tolist()
-    neighbour_rows = table.tolist()
-    padded_nodes = np.full((rows + 2, width), -1, np.int64)
-    padded_nodes[1:-1, 1:-1] = node_ids
-    node_steps = np.array([dr * width + dc for dr, dc in NEIGHBOURS_8])
-    padded_nodes = padded_nodes.ravel()
+    present = table >= 0
+    ends = np.flatnonzero(np.count_nonzero(present, axis=1) <= 1).tolist()
+    # Each pixel's neighbours first (still in WALK_ORDER), then the -1s: the walk stops at the first -1.
+    neighbour_rows = np.take_along_axis(table, np.argsort(~present, axis=1, kind="stable"), axis=1).tolist()
     visited = [False] * count
-
-    def touching_node(pixel: int) -> int:
-        for node in padded_nodes[flat[pixel] + node_steps].tolist():  # in NEIGHBOURS_8's order
-            if node >= 0:
-                return node
-        return FREE
 
     def walk(first: int) -> list[int]:
         ordered, current = [first], first
         visited[first] = True
         while True:
             for j in neighbour_rows[current]:
-                if j >= 0 and not visited[j]:
+                if j < 0:
+                    return ordered  # no neighbour left unvisited
+                if not visited[j]:
                     break
             else:
                 return ordered
@@ -344,26 +375,51 @@ def _chains(rest: np.ndarray, node_ids: np.ndarray, view: BirdsEye, origin: np.n
     for first in ends:
         if not visited[first]:
             chains.append(walk(first))
-    for first in range(count):  # what is left are loops without an end
-        if not visited[first]:
-            chains.append(walk(first))
-    result = []
+    if sum(len(ordered) for ordered in chains) < count:
+        for first in range(count):  # what is left are loops without an end
+            if not visited[first]:
+                chains.append(walk(first))
+    # Each chain's two end pixels: the first node among their neighbours, in NEIGHBOURS_8's order, or FREE.
+    padded_nodes = np.full((rows + 2, width), -1, np.int64)
+    padded_nodes[1:-1, 1:-1] = node_ids
+    node_steps = np.array([dr * width + dc for dr, dc in NEIGHBOURS_8])
+    end_pixels = np.array([(ordered[0], ordered[-1]) for ordered in chains]).ravel()
+    around = padded_nodes.ravel()[flat[end_pixels][:, None] + node_steps]
+    touching = np.where((around >= 0).any(axis=1), around[np.arange(len(around)), np.argmax(around >= 0, axis=1)],
+                        FREE).reshape(-1, 2).tolist()
+    floor_points = view.to_floor((pixels + origin).astype(float))
+    return [Chain(points, start, end) for points, (start, end) in zip(_smoothed(floor_points, chains), touching)]
+
+
+def _smoothed(points: np.ndarray, chains: list[list[int]], window: int = 5) -> list[np.ndarray]:
+    """Each chain (indices into the (P, 2) ``points``) as its points' moving average along it (ends kept; a chain of
+    ``window`` points or fewer as it is), taking the skeleton's one-cell staircase out: the values of
+    ``np.convolve(column, np.ones(window) / window, "valid")`` on each column padded with copies of its end points,
+    for all chains in one pass."""
+    half, weight = window // 2, 1.0 / window
+    long = [ordered for ordered in chains if len(ordered) > window]
+    smooth = None
+    if long:
+        # Every chain padded by its end points, end to end: a sum over a window never mixes two chains' points.
+        index: list[int] = []
+        for ordered in long:
+            index += [ordered[0]] * half + ordered + [ordered[-1]] * half
+        padded = points[index]
+        count = len(padded) - 2 * half
+        smooth = weight * padded[:count]
+        for k in range(1, window):
+            smooth += weight * padded[k:k + count]
+    result, start = [], 0
     for ordered in chains:
-        points = view.to_floor((pixels[ordered] + origin).astype(float))
-        result.append(Chain(_smooth(points), touching_node(ordered[0]), touching_node(ordered[-1])))
+        if len(ordered) <= window:
+            result.append(points[ordered])
+            continue
+        assert smooth is not None
+        chain = smooth[start:start + len(ordered)]
+        chain[0], chain[-1] = points[ordered[0]], points[ordered[-1]]
+        result.append(chain)
+        start += len(ordered) + 2 * half
     return result
-
-
-def _smooth(points: np.ndarray, window: int = 5) -> np.ndarray:
-    """A moving average along the chain (ends kept), taking the skeleton's one-cell staircase out."""
-    if len(points) <= window:
-        return points
-    kernel = np.ones(window) / window
-    half = window // 2
-    padded = np.vstack([np.repeat(points[:1], half, axis=0), points, np.repeat(points[-1:], half, axis=0)])
-    smooth = np.column_stack([np.convolve(padded[:, i], kernel, mode="valid") for i in range(2)])
-    smooth[0], smooth[-1] = points[0], points[-1]
-    return smooth
 
 
 def _merge_nodes(chains: list[Chain], nodes: np.ndarray, params: PathParams) -> tuple[list[Chain], np.ndarray]:
@@ -484,7 +540,7 @@ def _join_gaps(view: BirdsEye, graph: Graph, params: PathParams, reach_m: float,
     of a chain, which becomes a node. So a junction that the dashes' gaps cut apart is one node again, with a way
     to each piece of paint around it."""
     chains = graph.chains
-    if not chains or _pieces(view).max() <= 1:
+    if not chains or _pieces(view)[0] <= 2:
         return graph  # one piece of paint: no gap in it
     sources = []  # (chain, at_start, its points toward that end, where it ends: the chain's end or the node)
     for index, chain in enumerate(chains):
@@ -509,7 +565,9 @@ def _joined(view: BirdsEye, graph: Graph, sources: list, params: PathParams, rea
     whose free end may be a fold's vertex), not joins."""
     if not sources:
         return graph
-    headings = np.array([_end_heading(points, half_width) for _, _, points, _ in sources])
+    back_alongs = [arc_lengths(points[::-1]) for _, _, points, _ in sources]  # for the heading and the stretches
+    headings = np.array([_end_heading(points, half_width, along)
+                         for (_, _, points, _), along in zip(sources, back_alongs)])
     tips = _paint_ends(view, np.array([end for *_, end in sources]), headings, params.spur_m)
     landings = _landings(view, tips, headings, params)
     landed = np.flatnonzero(~np.isnan(landings[:, 0]))
@@ -526,13 +584,13 @@ def _joined(view: BirdsEye, graph: Graph, sources: list, params: PathParams, rea
     chain_label, node_label = _skeleton_labels(view, graph)
     if from_paint:
         # Where the border cuts a stripe its skeleton bends: no direction to look in.
-        backs = [_last_stretch(sources[i][2], GAP_HEADING_M) for i in across]
+        backs = [_last_stretch(sources[i][2], GAP_HEADING_M, back_alongs[i]) for i in across]
         inside = view.seen_at(np.vstack(backs), margin_cells=BORDER_TRIM_CELLS) if backs else np.zeros(0, bool)
         bounds = np.cumsum([0] + [len(back) for back in backs])
         across = [i for i, a, b in zip(across, bounds[:-1], bounds[1:]) if inside[a:b].all()]
     # A fold's vertex (a free end; the trace goes round it, not across) has paint wider than the line within
     # FOLD_PROBE_M of it: the ends with none there are not folds (one look at all of them; _wedge for the others).
-    stretches = [_last_stretch(sources[i][2], FOLD_PROBE_M[1]) for i in across]
+    stretches = [_last_stretch(sources[i][2], FOLD_PROBE_M[1], back_alongs[i]) for i in across]
     widest = np.maximum.reduceat(_radius_along(view, np.vstack(stretches)),
                                  np.cumsum([0] + [len(x) for x in stretches])[:-1]) if stretches else np.zeros(0)
     skeleton = _SkeletonPoints(graph, chain_label, node_label)
@@ -556,21 +614,47 @@ def _joined(view: BirdsEye, graph: Graph, sources: list, params: PathParams, rea
 
 
 @functools.lru_cache(maxsize=2)
-def _pieces(view: BirdsEye) -> np.ndarray:
-    """(R, C) int32: the labels of the pieces of paint the skeleton sees (after its one-cell closing, which joins
-    pieces a cell apart; 0 = no paint)."""
-    closed = cv2.morphologyEx(view.paint.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
-    return cv2.connectedComponents(closed, connectivity=8)[1]
+def _closed_paint(view: BirdsEye) -> tuple[tuple[int, int, int, int], np.ndarray]:
+    """(window, its (h, w) uint8 0/1 cells): the view's paint after the skeleton's one-cell closing (``skeleton``'s),
+    on the paint's window with a margin of PIECES_MARGIN_CELLS (beyond it the closing leaves no paint); the view has
+    paint."""
+    window = view.paint_window(PIECES_MARGIN_CELLS)
+    assert window is not None
+    row0, row1, col0, col1 = window
+    paint = view.paint[row0:row1, col0:col1].astype(np.uint8)
+    return window, cv2.morphologyEx(paint, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+
+
+@functools.lru_cache(maxsize=2)
+def _pieces(view: BirdsEye) -> tuple[int, np.ndarray]:
+    """(count, (R + 4, C + 4) int32 labels) of the pieces of paint the skeleton sees (after its one-cell closing,
+    which joins pieces a cell apart; 0 = no paint; count includes it), on the grid padded by two bare cells (cell
+    (r, c) at [r + 2, c + 2]: a cell off the grid by one has its neighbours in the array)."""
+    rows, cols = view.paint.shape
+    labels = np.zeros((rows + 2 * PIECES_PAD, cols + 2 * PIECES_PAD), np.int32)
+    if view.paint_bounds is None:
+        return 1, labels
+    # On the paint's window (its even offsets keep the labels the whole grid's): beyond it there is no paint.
+    (row0, row1, col0, col1), closed = _closed_paint(view)
+    count, labels[row0 + PIECES_PAD:row1 + PIECES_PAD, col0 + PIECES_PAD:col1 + PIECES_PAD] = \
+        cv2.connectedComponents(closed, connectivity=8)
+    return count, labels
+
+
+PIECES_MARGIN_CELLS = 2  # the closing's dilation reaches a cell beyond the paint, its erosion one more
+PIECES_PAD = 2
+# _piece_labels looks at a cell and its four edge neighbours, in this order, in the padded grid's flat index.
+PIECE_STEPS = ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1))
 
 
 def _skeleton_labels(view: BirdsEye, graph: Graph) -> tuple[list[int], list[int]]:
     """The piece of paint (``_pieces``' label) each chain and each node lies in (0 for a join: it lies across a
     gap; a node off the paint takes its chains')."""
-    middles = np.array([chain.points[len(chain.points) // 2] for chain in graph.chains]).reshape(-1, 2)
-    chain_label = [0 if index in graph.gaps else int(label)
-                   for index, label in enumerate(_piece_labels(view, middles))]
-    node_label = [int(label) or max([chain_label[c] for c, _ in at_node], default=0)
-                  for label, at_node in zip(_piece_labels(view, graph.nodes.reshape(-1, 2)), graph.node_chains)]
+    middles = [chain.points[len(chain.points) // 2] for chain in graph.chains]
+    labels = _piece_labels(view, np.vstack(middles + [graph.nodes.reshape(-1, 2)])).tolist()
+    chain_label = [0 if index in graph.gaps else label for index, label in enumerate(labels[:len(middles)])]
+    node_label = [label or max([chain_label[c] for c, _ in at_node], default=0)
+                  for label, at_node in zip(labels[len(middles):], graph.node_chains)]
     return chain_label, node_label
 
 
@@ -582,15 +666,15 @@ def _piece_label(view: BirdsEye, point: np.ndarray) -> int:
 def _piece_labels(view: BirdsEye, points: np.ndarray) -> np.ndarray:
     """(N,) the label of the piece of paint (``_pieces``) at each of the (N, 2) points, or at the first of its four
     neighbour cells that has one (a smoothed skeleton point may lie a cell off the paint); 0 for none."""
-    labels = _pieces(view)
-    cells = np.rint(view.to_cells(points)).astype(int)
+    labels = _pieces(view)[1]
     rows, cols = labels.shape
-    result = np.zeros(len(points), np.int64)
-    for dr, dc in ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1)):
-        r, c = cells[:, 0] + dr, cells[:, 1] + dc
-        ok = (result == 0) & (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
-        result[ok] = labels[r[ok], c[ok]]
-    return result
+    cells = view.nearest_cells(points) + PIECES_PAD
+    # A cell further off the grid than one has no neighbour on it: look at a bare padding cell instead.
+    off = (cells[:, 0] < 1) | (cells[:, 0] > rows - 2) | (cells[:, 1] < 1) | (cells[:, 1] > cols - 2)
+    cells[off] = 1
+    around = labels.ravel()[(cells[:, 0] * cols + cells[:, 1])[:, None]
+                            + np.array([dr * cols + dc for dr, dc in PIECE_STEPS])]
+    return around[np.arange(len(around)), np.argmax(around != 0, axis=1)].astype(np.int64)
 
 
 def _gap_join(view: BirdsEye, graph: Graph, params: PathParams, index: int, at_start: bool, points: np.ndarray,
@@ -614,13 +698,14 @@ def _gap_join(view: BirdsEye, graph: Graph, params: PathParams, index: int, at_s
         return None
     target = graph.nodes[best[1]] if best[0] == "node" else graph.chains[best[1]].points[
         best[2] if best[0] == "point" else (0 if best[2] else -1)]
-    return _GapJoin(index, at_start, best, frozenset((own, label)), float(np.linalg.norm(target - end)))
+    return _GapJoin(index, at_start, best, frozenset((own, label)), vector_length(target - end))
 
 
-def _last_stretch(points: np.ndarray, length_m: float) -> np.ndarray:
-    """The points of a polyline within ``length_m`` (along it) of its last point."""
+def _last_stretch(points: np.ndarray, length_m: float, back_along: np.ndarray | None = None) -> np.ndarray:
+    """The points of a polyline within ``length_m`` (along it) of its last point (``back_along``: the distances back
+    along it from there, ``arc_lengths(points[::-1])``, if known)."""
     back = points[::-1]
-    along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(back)))])
+    along = arc_lengths(back) if back_along is None else back_along
     return back[along <= length_m]
 
 
@@ -651,7 +736,7 @@ def _sides_across(view: BirdsEye, graph: Graph, c: int, k: int, incoming: float,
         if len(points) < 2 or (end == FREE and length < width):
             continue
         steps = norms(step_vectors(points))
-        far = min(int(np.searchsorted(np.cumsum(steps), params.branch_probe_m)) + 1, len(points) - 1)
+        far = min(int(steps.cumsum().searchsorted(params.branch_probe_m)) + 1, len(points) - 1)
         direction = math.atan2(*(points[far] - points[0])[::-1])
         out_of_view = end == FREE and _runs_out_of_view(view, points[-1], _heading(points, True, 0.1), 0.05)
         sides.append((points, end, Branch(direction, _wrap(direction - incoming), length, out_of_view)))
@@ -763,15 +848,15 @@ def _near_end(graph: Graph, index: int, k: int, within_m: float, free_within_m: 
     join would leave behind it is a dash's end bent by the skeleton, not a way), else the point itself."""
     chain = graph.chains[index]
     point = chain.points[k]
-    near = [(float(np.linalg.norm(position - point)), node) for node, position in enumerate(graph.nodes)
+    near = [(vector_length(position - point), node) for node, position in enumerate(graph.nodes)
             if node_label[node] == label and graph.node_chains[node]]
     if near and min(near)[0] <= within_m:
         return ("node", min(near)[1])
-    along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(chain.points)))])
-    to_source = float(np.linalg.norm(point - source))
+    along = arc_lengths(chain.points)
+    to_source = vector_length(point - source)
     for at_start, left in sorted(((True, along[k]), (False, along[-1] - along[k])), key=lambda side: side[1]):
         end = chain.start if at_start else chain.end
-        behind = end == FREE and float(np.linalg.norm(chain.points[0 if at_start else -1] - source)) < to_source
+        behind = end == FREE and vector_length(chain.points[0 if at_start else -1] - source) < to_source
         if left <= (free_within_m if behind else within_m) or k in (0, len(chain.points) - 1):
             if end != FREE and len(graph.node_chains[end]) != 1:
                 return ("node", end)
@@ -806,7 +891,7 @@ def _with_joins(view: BirdsEye, graph: Graph, joins: list[_GapJoin], within_m: f
         _, index, k = target
         at_chain = splits.setdefault(index, {})
         points = graph.chains[index].points
-        along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(points)))])
+        along = arc_lengths(points)
         for other, node in at_chain.items():
             if abs(along[other] - along[k]) <= within_m:
                 return node  # two joins onto one junction (a crossing's arms from both sides): one node
@@ -848,7 +933,7 @@ def _with_joins(view: BirdsEye, graph: Graph, joins: list[_GapJoin], within_m: f
 
 def _straight(a: np.ndarray, b: np.ndarray, step_m: float) -> np.ndarray:
     """(N, 2): the segment from ``a`` to ``b`` with a point about every ``step_m`` (both ends, N >= 2)."""
-    count = max(1, int(math.ceil(float(np.linalg.norm(b - a)) / step_m)))
+    count = max(1, int(math.ceil(vector_length(b - a) / step_m)))
     return a + (np.arange(count + 1) / count)[:, None] * (b - a)
 
 
@@ -860,20 +945,36 @@ def _heading(points: np.ndarray, at_end: bool, reach_m: float) -> float:
     """Direction of travel (rad) along a polyline, measured over about ``reach_m``: arriving at its last point
     (``at_end``), or leaving its first."""
     pts = points[::-1] if at_end else points
-    steps = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-    along = np.concatenate([[0.0], np.cumsum(steps)])
-    k = min(max(int(np.searchsorted(along, reach_m)), 1), len(pts) - 1)
+    along = arc_lengths(pts)
+    k = min(max(int(along.searchsorted(reach_m)), 1), len(pts) - 1)
     delta = pts[0] - pts[k] if at_end else pts[k] - pts[0]
     return math.atan2(delta[1], delta[0])
 
 
-def _end_heading(points: np.ndarray, half_width: float) -> float:
+def _arrival_heading(tail: np.ndarray, otherwise: float) -> float:
+    """``_heading(tail, at_end=True, reach_m=0.15)`` when the polyline is longer than 3 cm, else ``otherwise``: the
+    trace's way in, its steps' lengths taken once for both."""
+    if len(tail) < 2:
+        return otherwise
+    lengths = norms(step_vectors(tail))
+    if not float(lengths.sum()) > 0.03:  # _length(tail)
+        return otherwise
+    along = np.empty(len(tail))
+    along[0] = 0.0
+    np.cumsum(lengths[::-1], out=along[1:])  # arc_lengths(tail[::-1])
+    k = min(max(int(along.searchsorted(0.15)), 1), len(tail) - 1)
+    delta = tail[-1] - tail[-1 - k]
+    return math.atan2(delta[1], delta[0])
+
+
+def _end_heading(points: np.ndarray, half_width: float, back_along: np.ndarray | None = None) -> float:
     """Direction (rad) a polyline arrives at its last point in, over GAP_HEADING_M before its last ``half_width``
-    (where a skeleton bends into a square end's corner), or as much of that as it has."""
+    (where a skeleton bends into a square end's corner), or as much of that as it has (``back_along``: as for
+    ``_last_stretch``)."""
     back = points[::-1]
-    along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(back)))])
-    near = min(int(np.searchsorted(along, half_width)), len(back) - 2) if along[-1] > half_width + 0.03 else 0
-    far = max(min(int(np.searchsorted(along, along[near] + GAP_HEADING_M)), len(back) - 1), near + 1)
+    along = arc_lengths(back) if back_along is None else back_along
+    near = min(int(along.searchsorted(half_width)), len(back) - 2) if along[-1] > half_width + 0.03 else 0
+    far = max(min(int(along.searchsorted(along[near] + GAP_HEADING_M)), len(back) - 1), near + 1)
     delta = back[near] - back[far]
     return math.atan2(delta[1], delta[0])
 
@@ -886,35 +987,56 @@ def _oriented(chain: Chain, from_start: bool) -> np.ndarray:
     return chain.points if from_start else chain.points[::-1]
 
 
+@functools.lru_cache(maxsize=16)
+def _steps_ahead(step_m: float, reach_m: float) -> np.ndarray:
+    """(M,) distances ahead every ``step_m`` up to ``reach_m`` (the probes of ``_paint_end``); read-only."""
+    distances = np.arange(step_m, reach_m + step_m / 2, step_m)
+    distances.flags.writeable = False
+    return distances
+
+
 def _paint_end(view: BirdsEye, point: np.ndarray, direction: float, reach_m: float) -> np.ndarray:
     """Where the paint ends going from ``point`` along ``direction`` (at most ``reach_m`` on)."""
-    step = view.cell_m
     unit = np.array([math.cos(direction), math.sin(direction)])
-    distances = np.arange(step, reach_m + step / 2, step)
-    cells = np.rint(view.to_cells(point + distances[:, None] * unit)).astype(int)
+    distances = _steps_ahead(view.cell_m, reach_m)
+    cells = view.nearest_cells(point + distances[:, None] * unit)
     painted = _painted(view, cells)
     # The first probe off the paint (or out of the grid) ends it: the paint reaches the probe before that one.
-    reach = int(np.argmin(painted)) if not painted.all() else len(painted)
+    reach = int(painted.argmin()) if not painted.all() else len(painted)
     return point if reach == 0 else point + distances[reach - 1] * unit
 
 
 def _painted(view: BirdsEye, cells: np.ndarray) -> np.ndarray:
     """(N,) bool: the (N, 2) int cells are inside the grid and painted."""
-    rows, cols = view.paint.shape
-    ok = (cells[:, 0] >= 0) & (cells[:, 0] < rows) & (cells[:, 1] >= 0) & (cells[:, 1] < cols)
-    painted = np.zeros(len(cells), bool)
-    painted[ok] = view.paint[cells[ok, 0], cells[ok, 1]]
+    painted, inside = _at_cells(view.paint, cells)
+    painted &= inside
     return painted
+
+
+def _at_cells(grid: np.ndarray, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """((N,) the values of the 2D ``grid`` at the (N, 2) int64 cells (row, col), any value for a cell off it; (N,)
+    bool: the cell is on it)."""
+    rows, cols = grid.shape
+    r, c = cells[:, 0], cells[:, 1]
+    # A negative index read as unsigned is larger than any: one comparison a side.
+    inside = (r.view(np.uint64) < rows) & (c.view(np.uint64) < cols)
+    return grid.ravel()[np.where(inside, r * cols + c, 0)], inside
 
 
 def _runs_out_of_view(view: BirdsEye, point: np.ndarray, direction: float, reach_m: float) -> bool:
     """Whether the floor ahead of ``point`` (a fan of +-20 degrees, ``reach_m`` long) leaves the camera's view."""
-    distances = np.linspace(view.cell_m, reach_m, max(2, int(reach_m / view.cell_m / 2)))
-    probes = []
-    for offset in (-0.35, 0.0, 0.35):
-        unit = np.array([math.cos(direction + offset), math.sin(direction + offset)])
-        probes.append(point + distances[:, None] * unit)
-    return not bool(np.all(view.seen_at(np.vstack(probes), margin_cells=2)))
+    distances = _fan_steps(view.cell_m, reach_m)
+    units = np.array([[math.cos(direction + offset), math.sin(direction + offset)] for offset in (-0.35, 0.0, 0.35)])
+    probes = point + distances[None, :, None] * units[:, None, :]
+    return not bool(view.seen_at(probes.reshape(-1, 2), margin_cells=2).all())
+
+
+@functools.lru_cache(maxsize=16)
+def _fan_steps(cell_m: float, reach_m: float) -> np.ndarray:
+    """(M,) the distances ahead ``_runs_out_of_view`` probes at (about every other cell); read-only."""
+    distances = np.linspace(cell_m, reach_m, max(2, int(reach_m / cell_m / 2)))
+    distances.flags.writeable = False
+    return distances
 
 
 MISALIGNED_COST_M = 0.2  # choosing where to start: a chain across the start direction counts as this much further
@@ -932,7 +1054,7 @@ def nearest_on_chains(graph: Graph, point: np.ndarray, direction: float | None =
         if unit is not None and len(chain.points) >= 2:
             tangents, lengths = chain.tangents
             cost = distances + MISALIGNED_COST_M * (1.0 - np.abs(tangents @ unit) / lengths)
-        k = int(np.argmin(cost))
+        k = int(cost.argmin())
         if cost[k] < best_cost:
             best, best_cost = (index, k, float(distances[k])), float(cost[k])
     return best
@@ -949,13 +1071,13 @@ def _enter(graph: Graph, index: int, k: int, direction: float) -> tuple[np.ndarr
             # Entered at the chain's last point: a way on only through the node there (the chain under the vehicle
             # may end right ahead of it, where a hairpin's legs meet), judged by the direction to that node.
             delta = graph.nodes[end] - points[0] if end != FREE else np.zeros(2)
-            match = float(delta @ unit / np.linalg.norm(delta)) if np.linalg.norm(delta) > 1e-3 else -2.0
+            match = float(delta @ unit / vector_length(delta)) if vector_length(delta) > 1e-3 else -2.0
             options.append((points, end, match))
             continue
-        steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
-        j = min(int(np.searchsorted(np.cumsum(steps), 0.1)) + 1, len(points) - 1)
+        steps = norms(step_vectors(points))
+        j = min(int(steps.cumsum().searchsorted(0.1)) + 1, len(points) - 1)
         delta = points[j] - points[0]
-        options.append((points, end, float(delta @ unit / max(np.linalg.norm(delta), 1e-9))))
+        options.append((points, end, float(delta @ unit / max(vector_length(delta), 1e-9))))
     return max(options, key=lambda option: option[2])
 
 
@@ -972,7 +1094,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
     start_point = graph.chains[index].points[k]
     near_node = False
     for position, chains in zip(graph.nodes, graph.node_chains):
-        if np.linalg.norm(position - start_point) >= params.cluster_m + 0.04:
+        if vector_length(position - start_point) >= params.cluster_m + 0.04:
             continue
         if len(chains) >= 3:
             # Right at a branching point every branch is as near: no start here (the caller starts further on,
@@ -1000,8 +1122,8 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
     fold_line = _leaving_fold(view, graph, index, exit_end, np.asarray(start, dtype=float), half_width, params) \
         if match >= 0.5 and half_width > 0 else None
     while total < params.max_length_m:
-        tail = np.vstack(pieces)
-        incoming = _heading(tail, at_end=True, reach_m=0.15) if _length(tail) > 0.03 else start_direction
+        tail = np.concatenate(pieces)
+        incoming = _arrival_heading(tail, start_direction)
         if exit_end != FREE:
             ways = [(c, at_start) for c, at_start in graph.node_chains[exit_end]
                     if c not in visited and not _scrap(view, graph, c, at_start, half_width)]
@@ -1049,14 +1171,14 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
         if chain_now is not None and half_width > 0:
             # A fold: the line's two legs side by side, meeting where the paint ends (a sharp hairpin). The way on
             # is the other leg, back past the start of the stripe.
-            before = np.vstack(pieces[:chain_piece]) if chain_piece > 0 else None
-            fold = _fold(view, graph, chain_now, np.vstack(pieces[chain_piece:]), painted_end, half_width, before,
+            before = np.concatenate(pieces[:chain_piece]) if chain_piece > 0 else None
+            fold = _fold(view, graph, chain_now, np.concatenate(pieces[chain_piece:]), painted_end, half_width, before,
                          start_direction, hint)
             if fold is not None and not _cut_by_border(view, painted_end, 2.0 * half_width):
                 loop, tip, normal, back_side = fold
                 # The node where the stripe began sits between the legs: the legs replace it.
                 pieces = pieces[:chain_piece - 1 if chain_piece > 0 and entry_node != FREE else chain_piece] + [loop]
-                total = _length(np.vstack(pieces))
+                total = _length(np.concatenate(pieces))
                 chain_now = None
                 if entry_node != FREE:
                     exit_end, fold_line = entry_node, (tip, normal, back_side)
@@ -1064,7 +1186,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
                 back = _heading(loop, at_end=True, reach_m=0.1)
                 end_kind = "open" if _runs_out_of_view(view, loop[-1], back, params.gap_m) else "end"
                 break
-        if np.linalg.norm(painted_end - end_point) > 1e-6:
+        if vector_length(painted_end - end_point) > 1e-6:
             pieces.append(painted_end[None, :])
         jump = _bridge(view, graph, painted_end, incoming, visited, params)
         if jump is None:
@@ -1078,7 +1200,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
             # meeting the bar in a dash of its own): on to the junction, not back across the gap by a join there.
             node = inner[1]
             pieces.append(graph.nodes[node][None, :])
-            total += float(np.linalg.norm(graph.nodes[node] - painted_end))
+            total += vector_length(graph.nodes[node] - painted_end)
             back = np.array([-math.cos(incoming), -math.sin(incoming)])
             for way, at_start in graph.node_chains[node]:
                 way_points = _oriented(graph.chains[way], at_start)
@@ -1093,7 +1215,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
             pieces.append(landing)
             exit_end = FREE
             chain_now = None
-            total += _length(np.vstack([painted_end[None, :], landing]))
+            total += _length(np.concatenate([painted_end[None, :], landing]))
             continue
         visited.add(c)
         points, exit_end, entry_match = _enter(graph, c, k, incoming)
@@ -1102,7 +1224,7 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
             # bar): its sides that go on are the ways; with two, a branching point there.
             # (As wide as the line came along, at least: a frame at the route's end may see scraps only, and the
             # line's width taken over the last frames shrinks with them.)
-            came = float(np.median(_radius_along(view, graph.chains[chain_now].points))) if chain_now is not None \
+            came = median(_radius_along(view, graph.chains[chain_now].points)) if chain_now is not None \
                 else 0.0
             sides = _sides_across(view, graph, c, k, incoming, params, max(half_width, came))
             if len(sides) >= 2:
@@ -1119,8 +1241,8 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
                 points, exit_end = sides[0][:2]
         chain_now, chain_piece, entry_node = c, len(pieces), FREE
         pieces.append(points)
-        total += _length(points) + float(np.linalg.norm(points[0] - painted_end))
-    points = unfold(_dedupe(np.vstack(pieces)))
+        total += _length(points) + vector_length(points[0] - painted_end)
+    points = unfold(_dedupe(np.concatenate(pieces)))
     if end_kind == "open":
         points = _trim_at_border(view, points)
     if near_node and hint is not None and not _runs_along(points, hint):
@@ -1140,7 +1262,7 @@ def _cut_by_border(view: BirdsEye, tip: np.ndarray, width_m: float) -> bool:
     if view.seen_at(tip[None, :], margin_cells=2)[0]:
         return False
     reach = int(math.ceil(1.5 * width_m / view.cell_m))
-    r, c = np.rint(view.to_cells(tip[None, :])[0]).astype(int)
+    r, c = view.nearest_cells(tip[None, :])[0]
     rows, cols = view.seen.shape
     # The box around the tip with a cell more on each side, so that its seen cells next to an unseen one (or to the
     # grid's edge) are the view's border there.
@@ -1170,10 +1292,10 @@ def _runs_along(points: np.ndarray, hint: np.ndarray) -> bool:
     hint_length = _length(hint)
     if len(hint) < 2 or hint_length < 0.05:
         return True
-    along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(points)))])
+    along = arc_lengths(points)
     probe = points[along <= min(HINT_CHECK_M, hint_length)]
     start, vec = hint[:-1], step_vectors(hint)
-    lengths2 = np.maximum(np.einsum("ij,ij->i", vec, vec), 1e-12)
+    lengths2 = np.maximum(row_dots(vec, vec), 1e-12)
     t = np.clip(((probe[:, None, :] - start[None, :, :]) * vec[None, :, :]).sum(axis=2) / lengths2, 0.0, 1.0)
     gaps = np.linalg.norm(start[None, :, :] + t[:, :, None] * vec[None, :, :] - probe[:, None, :], axis=2)
     return bool(np.all(gaps.min(axis=1) <= HINT_GAP_M))
@@ -1193,12 +1315,9 @@ def _radius_along(view: BirdsEye, points: np.ndarray) -> np.ndarray:
     """(N,) the paint's half-width (m) at each point: its distance to the paint's edge, the largest in a 3 x 3 cell
     neighbourhood (a smoothed skeleton point may sit a cell off the ridge); 0 for a point off the grid by more than a
     cell."""
-    largest = view.paint_distance_max3_m
-    cells = np.rint(view.to_cells(points)).astype(int) + 1
-    rows, cols = largest.shape
-    inside = (cells[:, 0] >= 0) & (cells[:, 0] < rows) & (cells[:, 1] >= 0) & (cells[:, 1] < cols)
-    result = np.zeros(len(points))
-    result[inside] = largest[cells[inside, 0], cells[inside, 1]]
+    largest, inside = _at_cells(view.paint_distance_max3_m, view.nearest_cells(points) + 1)
+    result = largest.astype(float)
+    result[~inside] = 0.0
     return result
 
 
@@ -1206,8 +1325,8 @@ def _wedge(view: BirdsEye, points: np.ndarray, tip: np.ndarray, half_width: floa
     """(N,) how far each of ``points`` (a polyline ending at the paint's end ``tip``) lies between two legs of the
     line (half their centrelines' separation, m), when the paint there is a wedge narrowing to the tip: two legs
     side by side meeting at a sharp hairpin's vertex; None when it is a single stripe (an end, a gap)."""
-    full = np.vstack([points, tip[None, :]])
-    to_tip = np.concatenate([np.cumsum(np.linalg.norm(np.diff(full, axis=0), axis=1)[::-1])[::-1], [0.0]])[:-1]
+    # Each point's distance along the polyline to the tip: the steps from it on, summed from the tip back.
+    to_tip = norms(step_vectors(np.concatenate([points, tip[None, :]])))[::-1].cumsum()[::-1]
     probe = (to_tip >= FOLD_PROBE_M[0]) & (to_tip <= FOLD_PROBE_M[1])
     if not probe.any():
         return None
@@ -1229,7 +1348,7 @@ def _wedge(view: BirdsEye, points: np.ndarray, tip: np.ndarray, half_width: floa
 
 def _toward(points: np.ndarray, tip: np.ndarray) -> np.ndarray:
     """The polyline oriented so that it ends at its end nearer ``tip``."""
-    return points if np.linalg.norm(points[-1] - tip) <= np.linalg.norm(points[0] - tip) else points[::-1]
+    return points if vector_length(points[-1] - tip) <= vector_length(points[0] - tip) else points[::-1]
 
 
 def _is_fold_stub(view: BirdsEye, graph: Graph, way: tuple[int, bool], half_width: float, params: PathParams) -> bool:
@@ -1264,9 +1383,9 @@ def _fold(view: BirdsEye, graph: Graph, chain_index: int, walked: np.ndarray, ti
 
     def leg(points: np.ndarray, side: int) -> np.ndarray:
         # The leg's centreline: half the line's width in from the paint's edge on its side.
-        tangents = np.gradient(points, axis=0)
+        tangents = row_gradient(points)
         normals = np.column_stack([-tangents[:, 1], tangents[:, 0]])
-        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-9)
+        normals /= np.maximum(norms(normals), 1e-9)[:, None]
         edge = _edge_distance(view, points, side * normals)
         return points + side * np.clip(edge - half_width, 0.0, None)[:, None] * normals
 
@@ -1285,12 +1404,12 @@ def _fold(view: BirdsEye, graph: Graph, chain_index: int, walked: np.ndarray, ti
         # Both judged on the whole stripe, the part behind the start too.
         origin = np.zeros(2)
         whole = {side: leg(chain, side) for side in (1, -1)}
-        gaps = {side: float(np.min(np.linalg.norm(points - origin, axis=1))) for side, points in whole.items()}
+        gaps = {side: float(np.min(norms(points - origin))) for side, points in whole.items()}
         near_side = 0
         if abs(gaps[1] - gaps[-1]) >= 0.005:
             near_side = 1 if gaps[1] < gaps[-1] else -1
         else:
-            k = int(np.argmin(np.linalg.norm(chain - origin, axis=1)))
+            k = int(np.argmin(norms(chain - origin)))
             turns = {}
             for side, points in whole.items():
                 j = min(k + 3, len(points) - 1)
@@ -1306,7 +1425,7 @@ def _fold(view: BirdsEye, graph: Graph, chain_index: int, walked: np.ndarray, ti
         vertex = walked[-1]
     near_leg = legs[near_side]
     back_leg = leg(chain, -near_side)[::-1]
-    return np.vstack([near_leg, vertex[None, :], back_leg]), tip, normal, -near_side
+    return np.concatenate([near_leg, vertex[None, :], back_leg]), tip, normal, -near_side
 
 
 def _back_side_from_memory(chain: np.ndarray, tip: np.ndarray, hint: np.ndarray | None,
@@ -1315,18 +1434,18 @@ def _back_side_from_memory(chain: np.ndarray, tip: np.ndarray, hint: np.ndarray 
     at least), or 0."""
     if hint is None or len(hint) < 3:
         return 0
-    k = int(np.argmin(np.linalg.norm(hint - tip, axis=1)))
+    k = int(np.argmin(norms(hint - tip)))
     after = hint[k:]
-    if len(after) < 2 or _length(after) < 0.15 or float(np.linalg.norm(hint[k] - tip)) > 0.1:
+    if len(after) < 2 or _length(after) < 0.15 or vector_length(hint[k] - tip) > 0.1:
         return 0
-    start, vec = after[:-1], np.diff(after, axis=0)
-    lengths2 = np.maximum(np.einsum("ij,ij->i", vec, vec), 1e-12)
+    start, vec = after[:-1], step_vectors(after)
+    lengths2 = np.maximum(row_dots(vec, vec), 1e-12)
 
     def gap(point: np.ndarray) -> float:
-        t = np.clip(np.einsum("ij,ij->i", point - start, vec) / lengths2, 0.0, 1.0)
-        return float(np.min(np.linalg.norm(start + t[:, None] * vec - point, axis=1)))
+        t = np.clip(row_dots(point - start, vec) / lengths2, 0.0, 1.0)
+        return float(norms(start + t[:, None] * vec - point).min())
 
-    to_tip = np.linalg.norm(chain - tip, axis=1)
+    to_tip = norms(chain - tip)
     gaps = {}
     for side, points in legs.items():
         far = points[to_tip >= 0.08]
@@ -1341,10 +1460,10 @@ def _back_side_from_memory(chain: np.ndarray, tip: np.ndarray, hint: np.ndarray 
 def _fold_axis(chain: np.ndarray, tip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(unit direction toward the tip, its left normal) of a fold's stripe (``chain`` ending near ``tip``), over its
     last 20 cm."""
-    to_tip = np.cumsum(np.linalg.norm(np.diff(np.vstack([chain, tip[None, :]]), axis=0), axis=1)[::-1])[::-1]
+    to_tip = norms(step_vectors(np.concatenate([chain, tip[None, :]])))[::-1].cumsum()[::-1]
     far = int(np.argmin(np.abs(to_tip - min(0.2, float(to_tip[0])))))
     axis = tip - chain[far]
-    axis = axis / max(float(np.linalg.norm(axis)), 1e-9)
+    axis = axis / max(vector_length(axis), 1e-9)
     return axis, np.array([-axis[1], axis[0]])
 
 
@@ -1371,7 +1490,7 @@ def _edge_distance(view: BirdsEye, points: np.ndarray, directions: np.ndarray, r
     """(N,) how far from each point along its unit direction the paint goes on (m, to the last paint cell)."""
     steps = np.arange(1, int(reach_m / view.cell_m) + 1) * view.cell_m
     probes = points[:, None, :] + steps[None, :, None] * directions[:, None, :]
-    cells = np.rint(view.to_cells(probes.reshape(-1, 2))).astype(int)
+    cells = view.nearest_cells(probes.reshape(-1, 2))
     paint = _painted(view, cells).reshape(len(points), len(steps))
     first_gap = np.where(paint.all(axis=1), len(steps), np.argmin(paint, axis=1))
     return np.where(first_gap > 0, steps[np.maximum(first_gap - 1, 0)], 0.0) + 0.5 * view.cell_m
@@ -1381,17 +1500,17 @@ def _way_along(graph: Graph, ways: list[tuple[int, bool]], hint: np.ndarray) -> 
     """Of the ways out of a node, the one whose first 15 cm run nearest the polyline ``hint`` (by 1 cm at least)."""
     if len(hint) < 2:
         return None
-    start, vec = hint[:-1], np.diff(hint, axis=0)
-    lengths2 = np.maximum(np.einsum("ij,ij->i", vec, vec), 1e-12)
+    start, vec = hint[:-1], step_vectors(hint)
+    lengths2 = np.maximum(row_dots(vec, vec), 1e-12)
 
     def gap(point: np.ndarray) -> float:
-        t = np.clip(np.einsum("ij,ij->i", point - start, vec) / lengths2, 0.0, 1.0)
-        return float(np.min(np.linalg.norm(start + t[:, None] * vec - point, axis=1)))
+        t = np.clip(row_dots(point - start, vec) / lengths2, 0.0, 1.0)
+        return float(norms(start + t[:, None] * vec - point).min())
 
     scored = []
     for c, at_start in ways:
         points = _oriented(graph.chains[c], at_start)
-        along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+        along = arc_lengths(points)
         near = points[(along >= 0.05) & (along <= 0.15)]
         if len(near):
             scored.append((float(np.mean([gap(p) for p in near])), (c, at_start)))
@@ -1410,8 +1529,8 @@ def _way_on_side(graph: Graph, node: int, ways: list[tuple[int, bool]],
     best, best_offset = None, 0.0
     for c, at_start in ways:
         points = _oriented(graph.chains[c], at_start)
-        along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
-        probe = points[min(int(np.searchsorted(along, 0.1)), len(points) - 1)]
+        along = arc_lengths(points)
+        probe = points[min(int(along.searchsorted(0.1)), len(points) - 1)]
         offset = side * float((probe - tip) @ normal)
         if offset > best_offset:
             best, best_offset = (c, at_start), offset
@@ -1433,11 +1552,11 @@ def _trim_at_border(view: BirdsEye, points: np.ndarray) -> np.ndarray:
 def _cut_before(points: np.ndarray, point: np.ndarray) -> np.ndarray:
     """The polyline from ``point``'s projection on it onward."""
     start, vec = points[:-1], step_vectors(points)
-    t = np.einsum("ij,ij->i", point - start, vec) / np.maximum(np.einsum("ij,ij->i", vec, vec), 1e-12)
+    t = row_dots(point - start, vec) / np.maximum(row_dots(vec, vec), 1e-12)
     t = np.minimum(np.maximum(t, 0.0), 1.0)
     nearest = start + t[:, None] * vec
-    i = int(np.argmin(norms(nearest - point)))
-    return np.vstack([nearest[i][None, :], points[i + 1:]])
+    i = int(norms(nearest - point).argmin())
+    return np.concatenate([nearest[i][None, :], points[i + 1:]])
 
 
 def unfold(points: np.ndarray, max_turn_deg: float = 160.0) -> np.ndarray:
@@ -1449,8 +1568,8 @@ def unfold(points: np.ndarray, max_turn_deg: float = 160.0) -> np.ndarray:
         step = step_vectors(pts)
         a, b = step[:-1], step[1:]
         lengths = norms(step)
-        cos = np.einsum("ij,ij->i", a, b) / np.maximum(lengths[:-1] * lengths[1:], 1e-12)
-        folds = np.nonzero(cos < limit)[0]
+        cos = row_dots(a, b) / np.maximum(lengths[:-1] * lengths[1:], 1e-12)
+        folds = (cos < limit).nonzero()[0]
         if len(folds) == 0:
             break
         pts = np.delete(pts, folds[0] + 1, axis=0)
@@ -1458,7 +1577,7 @@ def unfold(points: np.ndarray, max_turn_deg: float = 160.0) -> np.ndarray:
 
 
 def _length(points: np.ndarray) -> float:
-    return float(np.sum(norms(step_vectors(points)))) if len(points) > 1 else 0.0
+    return float(norms(step_vectors(points)).sum()) if len(points) > 1 else 0.0
 
 
 def _dedupe(points: np.ndarray) -> np.ndarray:
@@ -1473,11 +1592,10 @@ def _branch(view: BirdsEye, graph: Graph, chain_index: int, at_start: bool, inco
     chain = graph.chains[chain_index]
     points = _oriented(chain, at_start)
     length = chain.length_m
-    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    along = np.concatenate([[0.0], np.cumsum(steps)])
+    along = arc_lengths(points)
     # From a little way out of the node (the skeleton bends inside it) to branch_probe_m along the branch.
-    near = min(int(np.searchsorted(along, 0.04)), len(points) - 2)
-    far = max(min(int(np.searchsorted(along, params.branch_probe_m)), len(points) - 1), near + 1)
+    near = min(int(along.searchsorted(0.04)), len(points) - 2)
+    far = max(min(int(along.searchsorted(params.branch_probe_m)), len(points) - 1), near + 1)
     delta = points[far] - points[near]
     direction = math.atan2(delta[1], delta[0])
     far_end = chain.end if at_start else chain.start
@@ -1520,9 +1638,9 @@ def _bridge(view: BirdsEye, graph: Graph, point: np.ndarray, direction: float, v
         points = np.vstack([graph.chains[index].points for index in candidates])
         owner = np.repeat(np.arange(len(candidates)), [len(graph.chains[index].points) for index in candidates])
         gaps = norms(points - landing)
-        nearest = int(np.argmin(gaps))  # the first of equals: the lowest chain index, then its first point
+        nearest = int(gaps.argmin())  # the first of equals: the lowest chain index, then its first point
         if gaps[nearest] <= 0.07:
-            first = int(np.searchsorted(owner, owner[nearest]))
+            first = int(owner.searchsorted(owner[nearest]))
             index, k = candidates[owner[nearest]], nearest - first
             return index, k, graph.chains[index].points[k][None, :]
     if _same_blob(view, point, landing):
@@ -1534,7 +1652,7 @@ def _bridge(view: BirdsEye, graph: Graph, point: np.ndarray, direction: float, v
 def _same_blob(view: BirdsEye, a: np.ndarray, b: np.ndarray) -> bool:
     """Whether floor points ``a`` and ``b`` lie on one connected piece of paint."""
     count, labels = view.blobs
-    cells = np.rint(view.to_cells(np.vstack([a, b]))).astype(int)
+    cells = view.nearest_cells(np.vstack([a, b]))
     rows, cols = labels.shape
     if not ((cells >= 0).all() and (cells[:, 0] < rows).all() and (cells[:, 1] < cols).all()):
         return False
@@ -1551,32 +1669,39 @@ def _landing(view: BirdsEye, point: np.ndarray, direction: float, params: PathPa
 
 def _landings(view: BirdsEye, points: np.ndarray, directions: np.ndarray, params: PathParams) -> np.ndarray:
     """(S, 2): for each of the (S, 2) points and (S,) directions (rad), ``_landing`` (NaN where none)."""
-    units = np.column_stack([np.cos(directions), np.sin(directions)])
-    normals = np.column_stack([-units[:, 1], units[:, 0]])
+    units = _units(directions)
+    normals = np.empty_like(units)
+    normals[:, 0], normals[:, 1] = -units[:, 1], units[:, 0]
     distances, offsets, _ = _bridge_fan(view.cell_m, params.gap_m)
     probes = points[:, None, :] + distances[None, :, None] * units[:, None, :] + offsets[None, :, None] * normals[:, None, :]
-    painted = _painted(view, np.rint(view.to_cells(probes.reshape(-1, 2))).astype(int)).reshape(len(points), -1)
+    painted = _painted(view, view.nearest_cells(probes.reshape(-1, 2))).reshape(len(points), -1)
     # The fan is ordered by distance, then by offset from the axis: the first hit is the nearest paint ahead.
-    first = np.argmax(painted, axis=1)
+    first = painted.argmax(axis=1)
     landings = probes[np.arange(len(points)), first]
     landings[~painted.any(axis=1)] = np.nan
     return landings
 
 
+def _units(directions: np.ndarray) -> np.ndarray:
+    """(S,) directions (rad) -> (S, 2) unit vectors (cos, sin)."""
+    units = np.empty((len(directions), 2))
+    units[:, 0], units[:, 1] = np.cos(directions), np.sin(directions)
+    return units
+
+
 def _paint_ends(view: BirdsEye, points: np.ndarray, directions: np.ndarray, reach_m: float) -> np.ndarray:
     """(S, 2): for each of the (S, 2) points and (S,) directions (rad), ``_paint_end``."""
-    step = view.cell_m
-    units = np.column_stack([np.cos(directions), np.sin(directions)])
-    distances = np.arange(step, reach_m + step / 2, step)
+    units = _units(directions)
+    distances = _steps_ahead(view.cell_m, reach_m)
     probes = points[:, None, :] + distances[None, :, None] * units[:, None, :]
-    painted = _painted(view, np.rint(view.to_cells(probes.reshape(-1, 2))).astype(int)).reshape(len(points), -1)
-    reach = np.where(painted.all(axis=1), len(distances), np.argmin(painted, axis=1))
+    painted = _painted(view, view.nearest_cells(probes.reshape(-1, 2))).reshape(len(points), -1)
+    reach = np.where(painted.all(axis=1), len(distances), painted.argmin(axis=1))
     return points + np.where(reach > 0, distances[np.maximum(reach - 1, 0)], 0.0)[:, None] * units
 
 
 def _blob_along(view: BirdsEye, landing: np.ndarray, unit: np.ndarray) -> np.ndarray | None:
     """(2, 2): the middle and the far side (along ``unit``) of the paint blob at ``landing``, or None."""
-    cell = np.rint(view.to_cells(landing[None, :])[0]).astype(int)
+    cell = view.nearest_cells(landing[None, :])[0]
     count, labels = view.blobs
     label = labels[cell[0], cell[1]]
     if label <= 0:
@@ -1584,6 +1709,6 @@ def _blob_along(view: BirdsEye, landing: np.ndarray, unit: np.ndarray) -> np.nda
     members = view.to_floor(np.argwhere(labels == label).astype(float))
     middle = members.mean(axis=0)
     far = middle + unit * max(float(np.max((members - middle) @ unit)), 0.0)
-    if np.linalg.norm(far - landing) < view.cell_m:
+    if vector_length(far - landing) < view.cell_m:
         far = landing + unit * view.cell_m
     return np.vstack([middle, far])

@@ -32,8 +32,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.detector.floor import BirdsEye, CapturePose
-from services.detector.path import (BranchingPoint, PathParams, Trace, build_graph, lower_quartile, norms, step_vectors,
-                                    trace, unfold)
+from services.detector.path import (BranchingPoint, PathParams, Trace, arc_lengths, build_graph, lower_quartile, norms,
+                                    row_dots, step_vectors, trace, unfold, vector_length)
 
 log = logging.getLogger(__name__)
 
@@ -136,13 +136,15 @@ def resample(points: np.ndarray, spacing_m: float) -> np.ndarray:
     """(N, 2) polyline -> points every ``spacing_m`` along it (first and last kept)."""
     if len(points) < 2:
         return points.copy()
-    along = np.concatenate([[0.0], np.cumsum(norms(step_vectors(points)))])
+    along = arc_lengths(points)
     if along[-1] <= 1e-9:
         return points[:1].copy()
     count = max(1, int(math.floor(along[-1] / spacing_m + 1e-9)))
-    stations = np.append(np.arange(count + 1) * spacing_m, along[-1]) if along[-1] - count * spacing_m > 1e-3 \
-        else np.arange(count + 1) * spacing_m
-    stations = np.minimum(stations, along[-1])
+    last = along[-1] - count * spacing_m > 1e-3  # the end is a station of its own
+    stations = np.empty(count + 1 + last)
+    stations[:count + 1] = np.arange(count + 1) * spacing_m
+    stations[count + 1:] = along[-1]
+    np.minimum(stations, along[-1], out=stations)
     resampled = np.empty((len(stations), 2))
     resampled[:, 0] = np.interp(stations, along, points[:, 0])
     resampled[:, 1] = np.interp(stations, along, points[:, 1])
@@ -152,20 +154,20 @@ def resample(points: np.ndarray, spacing_m: float) -> np.ndarray:
 def project(points: np.ndarray, point: np.ndarray) -> tuple[int, float, np.ndarray, float]:
     """(segment index, fraction along it, nearest point, distance) of ``point``'s projection on a polyline."""
     if len(points) == 1:
-        return 0, 0.0, points[0].copy(), float(np.linalg.norm(points[0] - point))
+        return 0, 0.0, points[0].copy(), vector_length(points[0] - point)
     start, vec = points[:-1], step_vectors(points)
-    lengths2 = np.maximum(np.einsum("ij,ij->i", vec, vec), 1e-12)
-    t = np.minimum(np.maximum(np.einsum("ij,ij->i", point - start, vec) / lengths2, 0.0), 1.0)
+    lengths2 = np.maximum(row_dots(vec, vec), 1e-12)
+    t = np.minimum(np.maximum(row_dots(point - start, vec) / lengths2, 0.0), 1.0)
     nearest = start + t[:, None] * vec
     distance = norms(nearest - point)
-    i = int(np.argmin(distance))
+    i = int(distance.argmin())
     return i, float(t[i]), nearest[i], float(distance[i])
 
 
 def cut_at(points: np.ndarray, point: np.ndarray) -> np.ndarray:
     """The polyline from ``point``'s projection on it onward."""
     i, _, nearest, _ = project(points, point)
-    return np.vstack([nearest[None, :], points[i + 1:]])
+    return np.concatenate([nearest[None, :], points[i + 1:]])
 
 
 class BranchChooser:
@@ -194,7 +196,7 @@ class BranchChooser:
         position = frame.to_world(point.position)[0]
         incoming = _wrap(point.incoming_rad + frame.yaw)
         for junction in self.junctions:
-            if (np.linalg.norm(junction.position - position) <= params.match_m
+            if (vector_length(junction.position - position) <= params.match_m
                     and abs(_wrap(junction.incoming_rad - incoming)) <= math.radians(params.match_deg)):
                 junction.seen_ns = stamp_ns
                 junction.position = 0.5 * (junction.position + position)  # follows small odometry drift
@@ -307,16 +309,16 @@ class RouteTracker:
             return RouteResult(resample(ahead, self.params.spacing_m), memory.end if memory else "open", False, None)
         points, end = self._join(view, traced, remembered)
         prefix = self._prefix(remembered, points)
-        full = unfold(np.vstack([prefix, points])) if len(prefix) else points
+        full = unfold(np.concatenate([prefix, points])) if len(prefix) else points
         # The vehicle's place on the path is looked for only up to the start of this frame's trace: further on the
         # path may come back past the vehicle (a hairpin's other leg).
         window = min(len(prefix) + 3, len(full))
         i, _, nearest, _ = project(full[:window], origin)
-        ahead = np.vstack([nearest[None, :], full[i + 1:]])
+        ahead = np.concatenate([nearest[None, :], full[i + 1:]])
         behind = _back(full[:i + 1], nearest, self.params.behind_m)
         published = resample(ahead, self.params.spacing_m)
         if pose.has_odometry:
-            kept = resample(np.vstack([behind, ahead]), self.params.spacing_m)
+            kept = resample(np.concatenate([behind, ahead]), self.params.spacing_m)
             self._memory = _Memory(frame.to_world(kept), end, stamp_ns)
         return RouteResult(published, end, True, decisions[-1] if decisions else None)
 
@@ -324,13 +326,13 @@ class RouteTracker:
     def _trace_from_memory(self, view, graph, remembered: np.ndarray, choose, width: float | None) -> Trace | None:
         """Trace from the first remembered point from under the vehicle on that has paint in view nearby (and
         whose trace does not end where the memory goes on over seen paint, if a point further on has one)."""
-        ahead = cut_at(remembered, np.zeros(2))
+        i, t, nearest, _ = project(remembered, np.zeros(2))
+        ahead = np.concatenate([nearest[None, :], remembered[i + 1:]])  # cut_at(remembered, under the vehicle)
         stations = resample(ahead, 0.05)
         # The way along the memory at a station, over 5 cm either side of it on the whole remembered path (the part
         # behind the vehicle too): over the end of the route what is left ahead is a centimetre, whose direction
         # is noise (the end search then saw the route it had come along as a way on, and flew it back).
-        along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(remembered, axis=0), axis=1))])
-        i, t, _, _ = project(remembered, np.zeros(2))
+        along = arc_lengths(remembered)
         here = along[i] + t * (along[i + 1] - along[i]) if len(remembered) > 1 else 0.0
         # A trace that says the paint ends where the remembered path goes on over paint the camera sees, and that
         # the memory does not take on past its end (as it does past a fold it knew: ``_join``), started wrong (at a
@@ -341,11 +343,11 @@ class RouteTracker:
             start = stations[k]
             station = here + 0.05 * k
             delta = _point_along(remembered, along, station + 0.05) - _point_along(remembered, along, station - 0.05)
-            direction = math.atan2(delta[1], delta[0]) if np.linalg.norm(delta) > 1e-9 else 0.0
+            direction = math.atan2(delta[1], delta[0]) if vector_length(delta) > 1e-9 else 0.0
             found = trace(view, graph, start, direction, self.path_params, choose, width, cut_at(ahead, start))
             if found is not None:
                 if k > 0:
-                    found.points = np.vstack([ahead_until(ahead, start), found.points])
+                    found.points = np.concatenate([ahead_until(ahead, start), found.points])
                 if disputed is None:
                     if not (_ends_against_memory(view, found, ahead, start)
                             and self._join(view, found, remembered)[1] == "end"):
@@ -370,7 +372,7 @@ class RouteTracker:
             # hairpin's vertex the camera may see too little of the legs' wedge to tell it from an end).
             return points, end
         extra = []
-        cells = np.rint(view.to_cells(remembered[i + 1:])).astype(int)
+        cells = view.nearest_cells(remembered[i + 1:])
         rows, cols = view.paint.shape
         for point, (r, c) in zip(remembered[i + 1:], cells):
             if 0 <= r < rows and 0 <= c < cols and view.seen[r, c] and not _paint_near(view, r, c):
@@ -390,14 +392,14 @@ class RouteTracker:
         i, _, nearest, distance = project(remembered, points[0])
         if distance > 0.1:
             return np.zeros((0, 2))
-        return np.vstack([remembered[:i + 1], nearest[None, :]])[:-1]
+        return np.concatenate([remembered[:i + 1], nearest[None, :]])[:-1]
 
 
 FOLD_BACK_M = 0.15  # a remembered way on that comes back this far behind a trace's end: a fold the memory knew
 
 
 def _length(points: np.ndarray) -> float:
-    return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1))) if len(points) > 1 else 0.0
+    return float(norms(step_vectors(points)).sum()) if len(points) > 1 else 0.0
 
 
 def _turns_back(points: np.ndarray, rest: np.ndarray) -> bool:
@@ -407,9 +409,9 @@ def _turns_back(points: np.ndarray, rest: np.ndarray) -> bool:
         return False
     tail = points[-min(len(points), 4):]
     heading = tail[-1] - tail[0]
-    if np.linalg.norm(heading) < 1e-6:
+    if vector_length(heading) < 1e-6:
         return False
-    heading = heading / np.linalg.norm(heading)
+    heading = heading / vector_length(heading)
     return bool(np.min((rest - points[-1]) @ heading) < -FOLD_BACK_M)
 
 
@@ -431,7 +433,7 @@ def _ends_against_memory(view: BirdsEye, traced: Trace, ahead: np.ndarray, start
 def _memory_run_m(view: BirdsEye, points: np.ndarray, seen_paint: bool, step_m: float = 0.01) -> float:
     """How far (m) the polyline ``points`` runs from its start before the camera sees bare floor on it (with
     ``seen_paint``: before it leaves the paint the camera sees, its view included)."""
-    cells = np.rint(view.to_cells(resample(points, step_m))).astype(int)
+    cells = view.nearest_cells(resample(points, step_m))
     rows, cols = view.paint.shape
     run = 0  # the points from the start on that pass, up to the first that does not
     for r, c in cells:
@@ -449,9 +451,9 @@ def _point_along(points: np.ndarray, along: np.ndarray, station: float) -> np.nd
 
 def _back(points: np.ndarray, end: np.ndarray, length_m: float) -> np.ndarray:
     """The last ``length_m`` of the polyline ``points`` + ``end``, without ``end`` itself."""
-    full = np.vstack([points, end[None, :]])
-    steps = np.linalg.norm(np.diff(full, axis=0), axis=1)
-    from_end = np.concatenate([np.cumsum(steps[::-1])[::-1], [0.0]])
+    full = np.concatenate([points, end[None, :]])
+    steps = norms(step_vectors(full))
+    from_end = np.concatenate([steps[::-1].cumsum()[::-1], [0.0]])
     keep = from_end <= length_m
     return full[keep][:-1]
 
@@ -464,7 +466,7 @@ def _paint_near(view: BirdsEye, r: int, c: int, radius: int = 3) -> bool:
 def ahead_until(ahead: np.ndarray, point: np.ndarray) -> np.ndarray:
     """The polyline ``ahead`` from its start up to (not including) ``point``'s projection."""
     i, _, nearest, _ = project(ahead, point)
-    return np.vstack([ahead[:i + 1], nearest[None, :]])[:-1]
+    return np.concatenate([ahead[:i + 1], nearest[None, :]])[:-1]
 
 
 def _wide(params: PathParams) -> PathParams:

@@ -7,13 +7,18 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import cv2
 import numpy as np
 import pytest
+from skimage.morphology import skeletonize
 
 from common.track import Route
 from services.detector import floor
 from services.detector.floor import BirdsEye
-from services.detector.path import BORDER_TRIM_CELLS, FREE, _radius_along, build_graph, lower_quartile
+from services.detector.path import (BORDER_TRIM_CELLS, FREE, _arrival_heading, _closed_paint, _heading, _length,
+                                    _painted, _piece_labels, _pieces, _radius_along, _smoothed, arc_lengths,
+                                    build_graph, lower_quartile, median, norms, row_dots, row_gradient, skeleton,
+                                    vector_length)
 from services.detector.pipeline import Capture, LineDetector
 from services.detector.settings import DetectorSettings
 
@@ -250,14 +255,124 @@ def test_a_sharp_hairpin_is_a_way_round_its_vertex_not_an_end(scene_of, turn_deg
         assert result.branch_count == 0, f"frame {k}: the vertex counted as a branching point"
 
 
-def test_lower_quartile_is_numpys_to_the_bit() -> None:
+@pytest.mark.parametrize("helper, numpys", [(lower_quartile, lambda values: np.quantile(values, 0.25)),
+                                             (median, np.median)], ids=["lower_quartile", "median"])
+def test_order_statistics_are_numpys_to_the_bit(helper, numpys) -> None:
     rng = np.random.default_rng(3)
     for dtype in (np.float32, np.float64):
         for _ in range(2000):
             values = (rng.random(int(rng.integers(1, 300))) * 0.05).astype(dtype)
             if rng.random() < 0.3:
                 values = (np.round(values * 400) / 400).astype(dtype)  # ties, as on a grid's distances
-            assert lower_quartile(values) == float(np.quantile(values, 0.25))
+            assert helper(values) == float(numpys(values))
+
+
+def test_polyline_helpers_are_numpys_to_the_bit() -> None:
+    # The helpers that replace np.linalg.norm, np.diff + np.cumsum and np.gradient on small arrays give their values.
+    rng = np.random.default_rng(9)
+    for _ in range(3000):
+        points = rng.normal(size=(int(rng.integers(2, 120)), 2)) * rng.choice([1e-3, 1.0, 1e3])
+        if rng.random() < 0.5:
+            points = points[::-1]  # a reversed view, as the traces walk chains backwards
+        assert np.array_equal(norms(points), np.linalg.norm(points, axis=1))
+        others = rng.normal(size=points.shape)
+        assert np.array_equal(row_dots(points, others), np.einsum("ij,ij->i", points, others))
+        assert np.array_equal(arc_lengths(points),
+                              np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))]))
+        assert np.array_equal(row_gradient(points), np.gradient(points, axis=0))
+        assert vector_length(points[0] - points[-1]) == float(np.linalg.norm(points[0] - points[-1]))
+    assert np.array_equal(arc_lengths(np.zeros((1, 2))), [0.0])
+
+
+def test_arrival_heading_is_the_heading_over_the_last_15_cm() -> None:
+    rng = np.random.default_rng(10)
+    for _ in range(3000):
+        tail = np.cumsum(rng.normal(size=(int(rng.integers(1, 60)), 2)) * rng.choice([0.001, 0.01, 0.05]), axis=0)
+        expected = _heading(tail, at_end=True, reach_m=0.15) if _length(tail) > 0.03 else 1.25
+        assert _arrival_heading(tail, 1.25) == expected
+
+
+def test_skeleton_neighbour_counts_by_a_box_filter_are_filter2d_counts() -> None:
+    # build_graph counts each pixel's skeleton neighbours with an unnormalised box filter: filter2D's sums.
+    rng = np.random.default_rng(14)
+    for _ in range(500):
+        pixels = (rng.random(tuple(int(n) for n in rng.integers(1, 80, 2))) < rng.uniform(0.05, 0.9)).astype(np.uint8)
+        box = cv2.boxFilter(pixels, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        assert np.array_equal(box, cv2.filter2D(pixels, -1, np.ones((3, 3), np.float32),
+                                                borderType=cv2.BORDER_CONSTANT))
+
+
+def test_chains_are_smoothed_as_by_a_convolution_of_each() -> None:
+    # _smoothed averages all chains in one pass: the values of np.convolve on each chain's padded columns.
+    rng = np.random.default_rng(6)
+    points = rng.normal(size=(400, 2))
+    for _ in range(300):
+        chains = [rng.choice(400, int(rng.integers(1, 40)), replace=False).tolist() for _ in range(rng.integers(1, 6))]
+        for ordered, got in zip(chains, _smoothed(points, chains)):
+            chain = points[ordered]
+            if len(chain) > 5:
+                padded = np.vstack([chain[:1], chain[:1], chain, chain[-1:], chain[-1:]])
+                expected = np.column_stack([np.convolve(padded[:, i], np.ones(5) / 5, mode="valid") for i in range(2)])
+                expected[0], expected[-1] = chain[0], chain[-1]
+            else:
+                expected = chain
+            assert np.array_equal(got, expected)
+
+
+def random_patch_paint(rng: np.random.Generator, low: float, high: float) -> np.ndarray:
+    """A (3-60, 3-60) bool grid with random paint (a cell painted with a chance in [low, high)) in a random box of it,
+    at the grid's edge too."""
+    rows, cols = (int(n) for n in rng.integers(3, 60, 2))
+    paint = np.zeros((rows, cols), bool)
+    r0, c0 = int(rng.integers(0, rows)), int(rng.integers(0, cols))
+    r1, c1 = int(rng.integers(r0, rows + 1)), int(rng.integers(c0, cols + 1))
+    paint[r0:r1, c0:c1] = rng.random((r1 - r0, c1 - c0)) < rng.uniform(low, high)
+    return paint
+
+
+def test_skeleton_of_the_closed_paints_window_is_the_whole_grids() -> None:
+    # build_graph thins the closed paint on its own window (margin PIECES_MARGIN_CELLS): skeleton() of the whole grid.
+    rng = np.random.default_rng(15)
+    for _ in range(500):
+        paint = random_patch_paint(rng, 0.2, 0.95)
+        if not paint.any():
+            continue
+        (row0, row1, col0, col1), closed = _closed_paint(BirdsEye(paint, np.ones_like(paint), 0.3, 0.2, 0.01))
+        whole = np.zeros_like(paint)
+        whole[row0:row1, col0:col1] = skeletonize(closed.astype(bool))
+        assert np.array_equal(whole, skeleton(paint))
+
+
+def test_pieces_on_the_paints_window_are_the_whole_grids_labels() -> None:
+    # _pieces labels the closed paint on its bounding box (even offsets): the whole grid's labels, in its order.
+    rng = np.random.default_rng(5)
+    for _ in range(1000):
+        paint = random_patch_paint(rng, 0.1, 0.9)
+        rows, cols = paint.shape
+        closed = cv2.morphologyEx(paint.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+        count, labels = cv2.connectedComponents(closed, connectivity=8)
+        view = BirdsEye(paint, np.ones_like(paint), 0.3, 0.2, 0.01)
+        got_count, padded = _pieces(view)
+        assert got_count == count and np.array_equal(padded, np.pad(labels, 2))
+        # Each point's label: its cell's, else the first of its edge neighbours' that has one (off the grid: none).
+        cells = np.column_stack([rng.integers(-3, rows + 3, 60), rng.integers(-3, cols + 3, 60)])
+        expected = []
+        for r, c in cells:
+            found = 0
+            for dr, dc in ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1)):
+                if not found and 0 <= r + dr < rows and 0 <= c + dc < cols:
+                    found = int(labels[r + dr, c + dc])
+            expected.append(found)
+        assert _piece_labels(view, view.to_floor(cells.astype(float))).tolist() == expected
+
+
+def test_painted_is_the_paint_at_each_cell_on_the_grid() -> None:
+    rng = np.random.default_rng(16)
+    paint = rng.random((30, 40)) < 0.4
+    view = BirdsEye(paint, np.ones_like(paint), 0.3, 0.2, 0.01)
+    cells = np.column_stack([rng.integers(-50, 80, 3000), rng.integers(-50, 90, 3000)])
+    expected = [bool(0 <= r < 30 and 0 <= c < 40 and paint[r, c]) for r, c in cells]
+    assert _painted(view, cells).tolist() == expected
 
 
 def test_radius_along_takes_the_widest_paint_next_to_each_point() -> None:
