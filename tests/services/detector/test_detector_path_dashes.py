@@ -118,3 +118,21 @@ def test_beside_where_a_hairpins_legs_part_a_start_on_the_leg_not_remembered_is_
     found = trace(view, graph, start, math.atan2(out[1], out[0]), params, lambda point: None, 0.07,
                   np.vstack([start, vertex + 0.6 * out]))
     assert found is not None and np.all(distances(found.points, [vertex.tolist(), left.tolist()]) <= 0.02)
+
+
+def test_where_a_hairpins_legs_part_close_to_its_vertex_the_short_way_to_the_vertex_is_the_fold() -> None:
+    """A 150-degree hairpin: its legs part 4-5 cm short of where the skeleton ends, less than the line is wide (the
+    short way to the vertex is taken for a scrap at the node): the trace goes on round the vertex onto the other
+    leg all the same."""
+    for width in (0.06, 0.07, 0.085):
+        view, right, left = hairpin_view(15.0, width)
+        params = DetectorSettings().path_params()
+        graph = build_graph(view, params, width)
+        vertex = np.array([0.5, 0.0])
+        inward = (vertex - right) / np.linalg.norm(vertex - right)
+        start = vertex - 0.4 * inward
+        found = trace(view, graph, start, math.atan2(inward[1], inward[0]), params, lambda point: None, width)
+        assert found is not None, f"{width} m: no trace"
+        tail = found.points[found.points[:, 0] < 0.3]  # the part 0.2 m or more back from the vertex
+        on_left = distances(tail, [vertex.tolist(), left.tolist()]) <= 0.02
+        assert on_left[-3:].all() and found.points[-1][1] > 0.05, f"{width} m: the trace ends at {found.points[-1]}"
