@@ -1360,7 +1360,11 @@ def _is_fold_stub(view: BirdsEye, graph: Graph, way: tuple[int, bool], half_widt
     points = _oriented(chain, at_start)
     # Where it leaves the view, the wedge is judged on what is seen (a stripe cut by the border does not narrow).
     tip = _paint_end(view, points[-1], _heading(points, at_end=True, reach_m=0.1), reach_m=params.spur_m)
-    return _wedge(view, points, tip, half_width) is not None
+    if _wedge(view, points, tip, half_width) is None:
+        return False
+    # A T's bar cut at a slant by the view's border narrows to the cut's corner like a fold: no fold there (as at a
+    # free end), else the bar's other half is taken as the fold's leg back and the T is never asked about.
+    return not _cut_by_border(view, tip, 2.0 * half_width)
 
 
 def _fold(view: BirdsEye, graph: Graph, chain_index: int, walked: np.ndarray, tip: np.ndarray, half_width: float,
