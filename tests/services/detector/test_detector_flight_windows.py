@@ -73,3 +73,16 @@ def test_taking_off_over_a_dash_the_path_runs_on_along_the_dashes() -> None:
         assert away[-1] >= away.max() - 0.01, f"frame {i}: the path comes back to {away[-1]:.2f} m from {away.max():.2f}"
     lengths = [float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) for path, _, _ in frames[15:]]
     assert min(lengths) >= 0.4, f"frames {[15 + i for i, m in enumerate(lengths) if m < 0.4]}: a path under 0.4 m"
+
+
+def test_the_branch_taken_at_a_t_is_kept_while_the_border_cuts_the_other_branch_at_a_slant() -> None:
+    """Over a T's stem, turning left onto the bar, the bar's right half leaves the view across its near corner: cut
+    at a slant it narrows like a hairpin's fold. It was taken for one, its way for the fold's leg back (no branching
+    point, so the choice made was not asked), and the path swung onto the right half: the vehicle flew it."""
+    frames = replay("t-junction-8-v0.5-f250.npz")
+    assert [choice for _, _, choice in frames if choice] == ["left"], "the T is decided once, left (its plan)"
+    decided = next(i for i, (_, _, choice) in enumerate(frames) if choice)
+    for i, (path, end, _) in enumerate(frames[decided:], start=decided):
+        assert end != "end", f"frame {i}: end"
+        # Turning left: the path's end lies left of the vehicle (+y), past the bar's line, never on its right half.
+        assert path[-1][1] > 0.2, f"frame {i}: the path ends at y = {path[-1][1]:.2f} m"
