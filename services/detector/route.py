@@ -346,10 +346,11 @@ class RouteTracker:
             direction = math.atan2(delta[1], delta[0]) if vector_length(delta) > 1e-9 else 0.0
             found = trace(view, graph, start, direction, self.path_params, choose, width, cut_at(ahead, start))
             if found is not None:
+                entry = found.points[0]  # where the trace meets the paint
                 if k > 0:
                     found.points = np.concatenate([ahead_until(ahead, start), found.points])
                 if disputed is None:
-                    if not (_ends_against_memory(view, found, ahead, start)
+                    if not (_ends_against_memory(view, found, ahead, start, entry)
                             and self._join(view, found, remembered)[1] == "end"):
                         return found
                     disputed = found
@@ -418,15 +419,24 @@ def _turns_back(points: np.ndarray, rest: np.ndarray) -> bool:
 MEMORY_GOES_ON_M = 0.15  # a trace's end is disputed where the remembered path goes on this far
 
 
-def _ends_against_memory(view: BirdsEye, traced: Trace, ahead: np.ndarray, start: np.ndarray) -> bool:
+def _ends_against_memory(view: BirdsEye, traced: Trace, ahead: np.ndarray, start: np.ndarray,
+                         entry: np.ndarray | None = None) -> bool:
     """Whether ``traced`` (floor m, started at ``start``) ends in view (``end``), without a branching point on its
     way, where the remembered path ``ahead`` (floor m, from under the vehicle on) goes on for MEMORY_GOES_ON_M or
     more: over paint the camera sees from the trace's end, or, for a trace that only crossed the paint at its start
-    (``crossed``: it follows no line), from the start without the camera seeing bare floor where it runs."""
+    (``crossed``: it follows no line), from the start (or, where the start is over bare floor, from where the trace
+    meets the paint, ``entry``) without the camera seeing bare floor where it runs."""
     if traced.end != "end" or traced.branching or len(ahead) < 2:
         return False
-    if traced.crossed and _memory_run_m(view, cut_at(ahead, start), seen_paint=False) >= MEMORY_GOES_ON_M:
-        return True
+    if traced.crossed:
+        # A start in a dash's gap sees bare floor at once: the memory is then measured from the paint the trace met
+        # (mix-7: over the gap before a dashed T, the trace across the bar's first dash was taken for the line's
+        # end, and the memory of the turn it had chosen was lost).
+        run = _memory_run_m(view, cut_at(ahead, start), seen_paint=False)
+        if run < MEMORY_GOES_ON_M and entry is not None:
+            run = _memory_run_m(view, cut_at(ahead, entry), seen_paint=False)
+        if run >= MEMORY_GOES_ON_M:
+            return True
     return _memory_run_m(view, cut_at(ahead, traced.points[-1]), seen_paint=True) >= MEMORY_GOES_ON_M
 
 
