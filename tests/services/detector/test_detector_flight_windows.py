@@ -75,11 +75,17 @@ def test_taking_off_over_a_dash_the_path_runs_on_along_the_dashes() -> None:
     assert min(lengths) >= 0.4, f"frames {[15 + i for i, m in enumerate(lengths) if m < 0.4]}: a path under 0.4 m"
 
 
-def test_the_branch_taken_at_a_t_is_kept_while_the_border_cuts_the_other_branch_at_a_slant() -> None:
-    """Over a T's stem, turning left onto the bar, the bar's right half leaves the view across its near corner: cut
-    at a slant it narrows like a hairpin's fold. It was taken for one, its way for the fold's leg back (no branching
-    point, so the choice made was not asked), and the path swung onto the right half: the vehicle flew it."""
-    frames = replay("t-junction-8-v0.5-f250.npz")
+@pytest.mark.parametrize("name", ["t-junction-8-v0.5-f250.npz", "mix-7-v0.5-f115.npz"])
+def test_the_turn_chosen_at_a_t_is_kept(name: str) -> None:
+    """Turning left at a T from its stem, the path keeps to the left branch until the vehicle is round. Two ways it
+    swung onto the right one, and the vehicle flew it:
+
+    - t-junction-8: the bar's right half, leaving the view across its near corner, was cut at a slant and narrowed
+      like a hairpin's fold; it was taken for one, its way for the fold's leg back (no branching point, so the
+      choice made was not asked);
+    - mix-7 (dashed): over the gap before the T, the trace across the bar's first dash ended there; the memory of
+      the turn did not dispute it, measured from under the vehicle over bare floor, and was lost."""
+    frames = replay(name)
     assert [choice for _, _, choice in frames if choice] == ["left"], "the T is decided once, left (its plan)"
     decided = next(i for i, (_, _, choice) in enumerate(frames) if choice)
     for i, (path, end, _) in enumerate(frames[decided:], start=decided):
