@@ -1288,17 +1288,83 @@ HINT_GAP_M = 0.06  # ... within this of it
 
 def _runs_along(points: np.ndarray, hint: np.ndarray) -> bool:
     """Whether the polyline ``points`` stays within HINT_GAP_M of the polyline ``hint`` over its first HINT_CHECK_M
-    (as far as the hint goes: a hint shorter than 5 cm says nothing)."""
+    (as far as the hint goes: a hint shorter than 5 cm says nothing), or leaves it only to go round the fold where
+    the hint turns back (``_round_the_fold``)."""
     hint_length = _length(hint)
     if len(hint) < 2 or hint_length < 0.05:
         return True
     along = arc_lengths(points)
     probe = points[along <= min(HINT_CHECK_M, hint_length)]
-    start, vec = hint[:-1], step_vectors(hint)
+    return bool(np.all(_gaps_to(probe, hint) <= HINT_GAP_M)) or _round_the_fold(points, hint)
+
+
+def _gaps_to(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
+    """(N,) each of ``points``' distance to the polyline ``polyline`` (at least 2 points)."""
+    start, vec = polyline[:-1], step_vectors(polyline)
     lengths2 = np.maximum(row_dots(vec, vec), 1e-12)
-    t = np.clip(((probe[:, None, :] - start[None, :, :]) * vec[None, :, :]).sum(axis=2) / lengths2, 0.0, 1.0)
-    gaps = np.linalg.norm(start[None, :, :] + t[:, :, None] * vec[None, :, :] - probe[:, None, :], axis=2)
-    return bool(np.all(gaps.min(axis=1) <= HINT_GAP_M))
+    t = np.clip(((points[:, None, :] - start[None, :, :]) * vec[None, :, :]).sum(axis=2) / lengths2, 0.0, 1.0)
+    return np.linalg.norm(start[None, :, :] + t[:, :, None] * vec[None, :, :] - points[:, None, :], axis=2).min(axis=1)
+
+
+HINT_FOLD_COS = -0.5  # a path turning back by over 120 degrees: a fold's vertex
+HINT_FOLD_ARM_M = 0.1  # ... its way in and out judged over this much of it either side
+HINT_FOLD_ROUND_M = 0.05  # ... either side of a rounded turn this long (the remembered path rounds the vertex)
+HINT_FOLD_REACH_M = 0.15  # a trace going round that fold leaves the remembered path only this near its vertex
+HINT_REJOIN_M = 0.1  # ... and runs along its way back out for this long
+
+
+def _fold_at(points: np.ndarray, within_m: float) -> float | None:
+    """Where along ``points`` (m) the polyline first turns back by more than HINT_FOLD_COS allows (its headings
+    over HINT_FOLD_ARM_M before that point and after HINT_FOLD_ROUND_M more), looked for over its first
+    ``within_m``; None if it does not."""
+    along = arc_lengths(points)
+    if along[-1] < HINT_FOLD_ROUND_M + 1.5 * HINT_FOLD_ARM_M:
+        return None
+
+    def at(s: float) -> np.ndarray:
+        return np.array([np.interp(s, along, points[:, 0]), np.interp(s, along, points[:, 1])])
+
+    # From half an arm in: the hint begins under the vehicle, which may be at the vertex already.
+    last = min(within_m, along[-1] - HINT_FOLD_ROUND_M - HINT_FOLD_ARM_M)
+    for s in np.arange(0.5 * HINT_FOLD_ARM_M, last + 1e-9, 0.01):
+        out = s + HINT_FOLD_ROUND_M
+        inward, outward = at(s) - at(s - HINT_FOLD_ARM_M), at(out + HINT_FOLD_ARM_M) - at(out)
+        scale = vector_length(inward) * vector_length(outward)
+        if scale > 1e-12 and float(inward @ outward) / scale < HINT_FOLD_COS:
+            return float(s + 0.5 * HINT_FOLD_ROUND_M)
+    return None
+
+
+def _round_the_fold(points: np.ndarray, hint: np.ndarray) -> bool:
+    """Whether the polyline ``points`` goes round the fold the polyline ``hint`` turns back at: both turn back, the
+    trace's excursion off the hint stays near the hint's vertex, and past its own turn the trace runs along the
+    hint's way out. (The remembered path rounds a sharp hairpin's vertex short of where the paint turns, by a few
+    frames' odometry and a fold seen edge-on; a trace that follows the paint there to its tip and back leaves that
+    path by more than HINT_GAP_M and still runs along it.)"""
+    hint_turn = _fold_at(hint, HINT_CHECK_M + HINT_FOLD_ARM_M)
+    if hint_turn is None:
+        return False
+    own_turn = _fold_at(points, HINT_CHECK_M + HINT_FOLD_REACH_M)
+    if own_turn is None:
+        return False
+    hint_along, along = arc_lengths(hint), arc_lengths(points)
+    vertex = np.array([np.interp(hint_turn, hint_along, hint[:, 0]), np.interp(hint_turn, hint_along, hint[:, 1])])
+    way_out = np.concatenate([vertex[None, :], hint[hint_along > hint_turn]])
+    if len(way_out) < 2:
+        return False
+    gaps = _gaps_to(points, hint)
+    out = np.flatnonzero((along > own_turn) & (_gaps_to(points, way_out) <= HINT_GAP_M))
+    if len(out) == 0:
+        return False
+    rejoin = out[0]
+    # Off the hint only round the vertex, and back on its way out, running along it.
+    if np.any((gaps[:rejoin] > HINT_GAP_M) & (norms(points[:rejoin] - vertex) > HINT_FOLD_REACH_M)):
+        return False
+    rest = points[rejoin:][along[rejoin:] - along[rejoin] <= HINT_REJOIN_M]
+    if np.any(_gaps_to(rest, way_out) > HINT_GAP_M):
+        return False
+    # (A trace ending just past its rejoin, where the memory takes it on, has no direction to check there.)
+    return _length(rest) < 0.01 or float((rest[-1] - rest[0]) @ (way_out[-1] - way_out[0])) > 0.0
 
 
 FOLD_PROBE_M = (0.05, 0.6)  # a fold is judged by the paint's width this far back from where it ends
