@@ -1349,7 +1349,10 @@ def _round_the_fold(points: np.ndarray, hint: np.ndarray) -> bool:
         return False
     hint_along, along = arc_lengths(hint), arc_lengths(points)
     vertex = np.array([np.interp(hint_turn, hint_along, hint[:, 0]), np.interp(hint_turn, hint_along, hint[:, 1])])
-    way_out = np.concatenate([vertex[None, :], hint[hint_along > hint_turn]])
+    # The way out: from past the rounded turn (a trace back near the vertex itself may be on the way in).
+    leave = hint_turn + 0.5 * HINT_FOLD_ROUND_M
+    way_out = np.concatenate([[[np.interp(leave, hint_along, hint[:, 0]), np.interp(leave, hint_along, hint[:, 1])]],
+                              hint[hint_along > leave]])
     if len(way_out) < 2:
         return False
     gaps = _gaps_to(points, hint)
@@ -1363,8 +1366,19 @@ def _round_the_fold(points: np.ndarray, hint: np.ndarray) -> bool:
     rest = points[rejoin:][along[rejoin:] - along[rejoin] <= HINT_REJOIN_M]
     if np.any(_gaps_to(rest, way_out) > HINT_GAP_M):
         return False
-    # (A trace ending just past its rejoin, where the memory takes it on, has no direction to check there.)
-    return _length(rest) < 0.01 or float((rest[-1] - rest[0]) @ (way_out[-1] - way_out[0])) > 0.0
+    # On along the way out, not across it (a trace ending just past its rejoin, where the memory takes it on, has
+    # no direction to check there).
+    progress = _arc_position(rest[-1], way_out) - _arc_position(rest[0], way_out)
+    return _length(rest) < 0.01 or progress >= 0.5 * _length(rest)
+
+
+def _arc_position(point: np.ndarray, polyline: np.ndarray) -> float:
+    """How far along ``polyline`` (m) its point nearest ``point`` lies."""
+    start, vec = polyline[:-1], step_vectors(polyline)
+    lengths2 = np.maximum(row_dots(vec, vec), 1e-12)
+    t = np.clip(((point[None, :] - start) * vec).sum(axis=1) / lengths2, 0.0, 1.0)
+    k = int(np.argmin(norms(start + t[:, None] * vec - point[None, :])))
+    return float(arc_lengths(polyline)[k] + t[k] * math.sqrt(lengths2[k]))
 
 
 FOLD_PROBE_M = (0.05, 0.6)  # a fold is judged by the paint's width this far back from where it ends
