@@ -35,11 +35,7 @@ def replay(name: str) -> list[tuple[np.ndarray, str | None, str | None]]:
 
 
 @pytest.mark.parametrize("name", [
-    "t-junction-3-v1-f90.npz", "hairpin-203-v1-f95.npz", "hairpin-203-v0.5-f120.npz",
-    # Open (issue 9): at this vertex the trace from memory that starts beside the node where the legs part is
-    # refused for leaving the remembered path, and the next one ends; main before the joins across gaps answered
-    # every frame "open", and without that refusal so does this code.
-    pytest.param("hairpin-5-v0.5-f850.npz", marks=pytest.mark.xfail(strict=True, reason="issue 9: open, see above")),
+    "t-junction-3-v1-f90.npz", "hairpin-203-v1-f95.npz", "hairpin-203-v0.5-f120.npz", "hairpin-5-v0.5-f850.npz",
 ])
 def test_the_path_goes_on_where_the_flight_took_it_for_an_end(name: str) -> None:
     frames = replay(name)

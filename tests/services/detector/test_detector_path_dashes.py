@@ -136,3 +136,38 @@ def test_where_a_hairpins_legs_part_close_to_its_vertex_the_short_way_to_the_ver
         tail = found.points[found.points[:, 0] < 0.3]  # the part 0.2 m or more back from the vertex
         on_left = distances(tail, [vertex.tolist(), left.tolist()]) <= 0.02
         assert on_left[-3:].all() and found.points[-1][1] > 0.05, f"{width} m: the trace ends at {found.points[-1]}"
+
+
+def test_over_a_hairpins_vertex_a_trace_round_the_fold_the_memory_cut_short_is_a_start() -> None:
+    """Over a 151-degree hairpin's vertex (its tip 18 cm ahead, the view's near border 2 cm ahead), the remembered
+    path turns back onto the way out 8 cm short of the tip (it rounds the fold at the node where the legs part). A
+    start under the vehicle, beside that node, traces on to the tip and back along the way out: it leaves the
+    remembered path by more than 6 cm round the tip, and was refused for it (the next frames' traces ended at the
+    tip: hairpin-5 landed there); it is the fold the memory knew, so it is a start."""
+    width, heading = 0.057, 0.6
+    cell, x_top, y_left = 0.01, 1.2, 0.6
+    tip = np.array([0.165, 0.065])
+    way_in = np.array([math.cos(heading), math.sin(heading)])
+    out_heading = heading - math.radians(151.0)
+    way_out = np.array([math.cos(out_heading), math.sin(out_heading)])
+
+    def cell_of(point: np.ndarray) -> tuple[int, int]:  # (col, row), as cv2 draws
+        return int(round((y_left - point[1]) / cell - 0.5)), int(round((x_top - point[0]) / cell - 0.5))
+
+    paint = np.zeros((130, 120), np.uint8)
+    for end in (tip - way_in, tip + way_out):
+        cv2.line(paint, cell_of(end), cell_of(tip), 1, int(round(width / cell)))
+    seen = np.repeat((x_top - (np.arange(130) + 0.5) * cell >= 0.02)[:, None], 120, axis=1)
+    view = BirdsEye(paint.astype(bool) & seen, seen, x_top, y_left, cell)
+    params = DetectorSettings().path_params()
+    graph = build_graph(view, params, width)
+    assert [len(chains) for chains in graph.node_chains] == [2], "one node, where the legs part"
+    start = np.zeros(2)
+    hint = np.vstack([start, tip - 0.08 * way_in] + [tip + s * way_out for s in np.arange(0.13, 0.8, 0.05)])
+    found = trace(view, graph, start, 0.23, params, lambda point: None, width, hint)
+    assert found is not None, "the trace round the fold refused"
+    assert found.end != "end"
+    assert np.linalg.norm(found.points - tip, axis=1).min() <= 0.02, "the trace goes round the tip"
+    out_leg = [tip.tolist(), (tip + way_out).tolist()]
+    assert distances(found.points[-2:], out_leg).max() <= ON_PAINT_M, "the trace ends on the way out"
+    assert (found.points[-1] - tip) @ way_out >= 0.12, "the trace goes on along the way out"
