@@ -1338,9 +1338,9 @@ def _fold_at(points: np.ndarray, within_m: float) -> float | None:
 def _round_the_fold(points: np.ndarray, hint: np.ndarray) -> bool:
     """Whether the polyline ``points`` goes round the fold the polyline ``hint`` turns back at: both turn back, the
     trace's excursion off the hint stays near the hint's vertex, and past its own turn the trace runs along the
-    hint's way out. (The remembered path rounds a sharp hairpin's vertex short of where the paint turns, by a few
-    frames' odometry and a fold seen edge-on; a trace that follows the paint there to its tip and back leaves that
-    path by more than HINT_GAP_M and still runs along it.)"""
+    hint's way out. (Over a sharp hairpin's vertex the remembered path may turn back at the node where the legs
+    part, 10 cm short of the paint's tip: a trace that follows the paint to the tip and back leaves that path by
+    more than HINT_GAP_M and still runs along it.)"""
     hint_turn = _fold_at(hint, HINT_CHECK_M + HINT_FOLD_ARM_M)
     if hint_turn is None:
         return False
