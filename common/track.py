@@ -39,6 +39,19 @@ class PaintedLine:
     dash_m: tuple[float, float] | None
 
 
+def dash_intervals(length_m: float, dash_m: tuple[float, float] | None) -> list[tuple[float, float]]:
+    """Arc-length intervals [s0, s1] of a line ``length_m`` long that carry paint: all of it, or with ``dash_m``
+    (dash, gap) dashes from s = 0 on (the last one cut short where the line ends)."""
+    if dash_m is None:
+        return [(0.0, length_m)]
+    on_m, off_m = dash_m
+    intervals, s = [], 0.0
+    while s < length_m:
+        intervals.append((s, min(s + on_m, length_m)))
+        s += on_m + off_m
+    return intervals
+
+
 @dataclass(frozen=True)
 class Obstacle:
     """A box standing on the floor: footprint centre (x, y) m, full size (lx, ly, lz) m, yaw in degrees."""
@@ -77,6 +90,15 @@ class Track:
     @property
     def route(self) -> Route:
         return Route(self.route_line.points, self.route_line.closed)
+
+    @property
+    def route_end_m(self) -> np.ndarray:
+        """(2,) m: where an open route's paint ends, the point a flight must stop over. That is its last point, or,
+        for a dashed route whose dash pattern stops in a gap, the end of its last dash: nobody looking at the floor
+        can see the route go on past it (mix-4's last dash ends 0.10 m before its last point)."""
+        line, route = self.route_line, self.route
+        intervals = dash_intervals(route.length_m, None if line.closed else line.dash_m)
+        return route.point_at(intervals[-1][1])
 
 
 class Route:

@@ -87,7 +87,7 @@ def fly(track_path: str, speed: float | None, policy: str, max_speed_mps: float,
     sim.close()
     final = frame.state
     completed_progress = route.length_m if route.closed else route.length_m - END_TOLERANCE_M
-    end_error = None if route.closed else float(np.linalg.norm(np.array(final.position[:2]) - route.points[-1]))
+    end_error = None if route.closed else float(np.linalg.norm(np.array(final.position[:2]) - track.route_end_m))
     xte_arr = np.array(xtes) if xtes else np.zeros(1)
     if trace_file:
         with open(trace_file, "w") as f:

@@ -23,7 +23,7 @@ import numpy as np
 import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
-from common.track import Obstacle, PaintedLine, Track
+from common.track import Obstacle, PaintedLine, Track, dash_intervals
 
 DEFAULT_M_PER_TEXEL = 0.005
 TILE_M = 1.0
@@ -57,18 +57,6 @@ class World:
     floor_id: int
     obstacle_ids: tuple[int, ...]
     floor: FloorTexture
-
-
-def _dash_intervals(length_m: float, dash_m: tuple[float, float] | None) -> list[tuple[float, float]]:
-    """Arc-length intervals [s0, s1] that carry paint, starting with paint at s = 0."""
-    if dash_m is None:
-        return [(0.0, length_m)]
-    on_m, off_m = dash_m
-    intervals, s = [], 0.0
-    while s < length_m:
-        intervals.append((s, min(s + on_m, length_m)))
-        s += on_m + off_m
-    return intervals
 
 
 def _polyline_piece(points: np.ndarray, cum_s: np.ndarray, s0: float, s1: float) -> np.ndarray:
@@ -129,7 +117,7 @@ def paint_line(image: np.ndarray, extent_m: tuple[float, float, float, float], m
     to_px = np.array([1.0, -1.0]) / m_per_texel
     offset = np.array([x_min, y_max])
     bgr = (line.rgb[2], line.rgb[1], line.rgb[0])
-    intervals = _dash_intervals(length, line.dash_m)
+    intervals = dash_intervals(length, line.dash_m)
     for s0, s1 in intervals:
         piece_px = (_polyline_piece(points, cum_s, s0, s1) - offset) * to_px - 0.5
         # A solid closed line is joined at its seam; an open line gets square ends like real floor tape.

@@ -369,7 +369,7 @@ class MonitorLoop:
             "progress_m": run_end.progress_max_m,
             "crashed": run_end.crashed,
             **self.flight.metrics(),
-            "end_point_error_m": end_point_error_m(route.points[-1], route.closed, self.flight.end_xy_m),
+            "end_point_error_m": end_point_error_m(self.track.route_end_m, route.closed, self.flight.end_xy_m),
             "monitor_wall_time_s": (wall_ns - self.start_wall_ns) / NS_PER_S,
             "invalid": dict(self.invalid.counts),
             "land_requests": self.land_requests,

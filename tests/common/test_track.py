@@ -103,3 +103,20 @@ def test_floor_grows_to_cover_paint_past_its_extent() -> None:
     assert env1.floor_extent_m[2] == 6.73  # sides the paint stays inside are left alone
     env2 = track.load_track("env2")
     assert env2.floor_extent_m == (-4.0, -2.7, 6.0, 7.3)
+
+
+@pytest.mark.parametrize(("length_m", "dash_m", "end_x"), [
+    (2.0, None, 2.0),  # solid: its last point
+    (2.0, (0.3, 0.2), 1.8),  # dashes from 0, 0.5, 1.0, 1.5: the last one ends at 1.8, in the last 0.2 m gap
+    (1.9, (0.3, 0.2), 1.8),  # the line ends in a gap, 0.1 m past the last dash
+    (1.7, (0.3, 0.2), 1.7),  # ... or in the middle of a dash, which it cuts short
+])
+def test_the_route_ends_where_its_paint_ends(tmp_path: Path, length_m: float, dash_m, end_x: float) -> None:
+    data = good_track()
+    data["lines"] = [{"role": "route", "points": [[0.0, 0.0], [length_m / 2, 0.0], [length_m, 0.0]], "closed": False,
+                      "width_m": 0.05, "rgb": [255, 215, 0], **({"dash_m": list(dash_m)} if dash_m else {})}]
+    path = tmp_path / "line.json"
+    path.write_text(json.dumps(data))
+    end = track.load_track(str(path)).route_end_m
+    assert end == pytest.approx([end_x, 0.0], abs=1e-9)
+    assert [s1 for _, s1 in track.dash_intervals(length_m, dash_m)][-1] == pytest.approx(end_x, abs=1e-9)

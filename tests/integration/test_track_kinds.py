@@ -68,7 +68,7 @@ def test_generated_track_flown_over_the_paint(live_system: LiveSystem, tmp_path:
     if route.closed:
         assert progress >= route.length_m, summary
     else:
-        end_error = float(np.linalg.norm(np.array(states[-1].position[:2]) - route.points[-1]))
+        end_error = float(np.linalg.norm(np.array(states[-1].position[:2]) - track.route_end_m))
         assert end_error <= END_POINT_LIMIT_M, f"{summary}, landed {end_error:.3f} m from the end"
     lines = [m for m in live_system.received["line"] if isinstance(m, LineDetection)]
     choices = [line.branch_choice for line in lines if line.branch_choice is not None]
