@@ -102,6 +102,13 @@ def arc_lengths(points: np.ndarray) -> np.ndarray:
     return along
 
 
+def point_along(points: np.ndarray, along: np.ndarray, station: float) -> np.ndarray:
+    """(2,) the point of the polyline ``points`` at ``station`` m along it (``along``: its ``arc_lengths``),
+    clamped to its ends."""
+    station = min(max(station, 0.0), float(along[-1]))
+    return np.array([np.interp(station, along, points[:, 0]), np.interp(station, along, points[:, 1])])
+
+
 def vector_length(vector: np.ndarray) -> float:
     """The length of a (2,) vector: the value of np.linalg.norm(vector), with less overhead per call."""
     x, y = vector.tolist()
@@ -1321,14 +1328,12 @@ def _fold_at(points: np.ndarray, within_m: float) -> float | None:
     if along[-1] < HINT_FOLD_ROUND_M + 1.5 * HINT_FOLD_ARM_M:
         return None
 
-    def at(s: float) -> np.ndarray:
-        return np.array([np.interp(s, along, points[:, 0]), np.interp(s, along, points[:, 1])])
-
     # From half an arm in: the hint begins under the vehicle, which may be at the vertex already.
     last = min(within_m, along[-1] - HINT_FOLD_ROUND_M - HINT_FOLD_ARM_M)
     for s in np.arange(0.5 * HINT_FOLD_ARM_M, last + 1e-9, 0.01):
         out = s + HINT_FOLD_ROUND_M
-        inward, outward = at(s) - at(s - HINT_FOLD_ARM_M), at(out + HINT_FOLD_ARM_M) - at(out)
+        inward = point_along(points, along, s) - point_along(points, along, s - HINT_FOLD_ARM_M)
+        outward = point_along(points, along, out + HINT_FOLD_ARM_M) - point_along(points, along, out)
         scale = vector_length(inward) * vector_length(outward)
         if scale > 1e-12 and float(inward @ outward) / scale < HINT_FOLD_COS:
             return float(s + 0.5 * HINT_FOLD_ROUND_M)
@@ -1348,11 +1353,10 @@ def _round_the_fold(points: np.ndarray, hint: np.ndarray) -> bool:
     if own_turn is None:
         return False
     hint_along, along = arc_lengths(hint), arc_lengths(points)
-    vertex = np.array([np.interp(hint_turn, hint_along, hint[:, 0]), np.interp(hint_turn, hint_along, hint[:, 1])])
+    vertex = point_along(hint, hint_along, hint_turn)
     # The way out: from past the rounded turn (a trace back near the vertex itself may be on the way in).
     leave = hint_turn + 0.5 * HINT_FOLD_ROUND_M
-    way_out = np.concatenate([[[np.interp(leave, hint_along, hint[:, 0]), np.interp(leave, hint_along, hint[:, 1])]],
-                              hint[hint_along > leave]])
+    way_out = np.concatenate([point_along(hint, hint_along, leave)[None, :], hint[hint_along > leave]])
     if len(way_out) < 2:
         return False
     gaps = _gaps_to(points, hint)

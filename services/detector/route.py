@@ -33,7 +33,7 @@ import numpy as np
 
 from services.detector.floor import BirdsEye, CapturePose
 from services.detector.path import (BranchingPoint, PathParams, Trace, arc_lengths, build_graph, lower_quartile, norms,
-                                    row_dots, step_vectors, trace, unfold, vector_length)
+                                    point_along, row_dots, step_vectors, trace, unfold, vector_length)
 
 log = logging.getLogger(__name__)
 
@@ -342,7 +342,7 @@ class RouteTracker:
         for k in range(0, len(stations)):
             start = stations[k]
             station = here + 0.05 * k
-            delta = _point_along(remembered, along, station + 0.05) - _point_along(remembered, along, station - 0.05)
+            delta = point_along(remembered, along, station + 0.05) - point_along(remembered, along, station - 0.05)
             direction = math.atan2(delta[1], delta[0]) if vector_length(delta) > 1e-9 else 0.0
             found = trace(view, graph, start, direction, self.path_params, choose, width, cut_at(ahead, start))
             if found is not None:
@@ -420,7 +420,7 @@ MEMORY_GOES_ON_M = 0.15  # a trace's end is disputed where the remembered path g
 
 
 def _ends_against_memory(view: BirdsEye, traced: Trace, ahead: np.ndarray, start: np.ndarray,
-                         entry: np.ndarray | None = None) -> bool:
+                         entry: np.ndarray) -> bool:
     """Whether ``traced`` (floor m, started at ``start``) ends in view (``end``), without a branching point on its
     way, where the remembered path ``ahead`` (floor m, from under the vehicle on) goes on for MEMORY_GOES_ON_M or
     more: over paint the camera sees from the trace's end, or, for a trace that only crossed the paint at its start
@@ -433,7 +433,7 @@ def _ends_against_memory(view: BirdsEye, traced: Trace, ahead: np.ndarray, start
         # (mix-7: over the gap before a dashed T, the trace across the bar's first dash was taken for the line's
         # end, and the memory of the turn it had chosen was lost).
         run = _memory_run_m(view, cut_at(ahead, start), seen_paint=False)
-        if run < MEMORY_GOES_ON_M and entry is not None:
+        if run < MEMORY_GOES_ON_M:
             run = _memory_run_m(view, cut_at(ahead, entry), seen_paint=False)
         if run >= MEMORY_GOES_ON_M:
             return True
@@ -452,11 +452,6 @@ def _memory_run_m(view: BirdsEye, points: np.ndarray, seen_paint: bool, step_m: 
             break
         run += 1
     return max(run - 1, 0) * step_m
-
-
-def _point_along(points: np.ndarray, along: np.ndarray, station: float) -> np.ndarray:
-    station = min(max(station, 0.0), float(along[-1]))
-    return np.array([np.interp(station, along, points[:, 0]), np.interp(station, along, points[:, 1])])
 
 
 def _back(points: np.ndarray, end: np.ndarray, length_m: float) -> np.ndarray:
