@@ -1,7 +1,7 @@
 """Generated tracks of every kind flown by the four real services over Zenoh, in lockstep, with the default (path)
 policy at its default speed: completed, no crash, cross-track error against the route (ground truth from the state
 topic, FOLLOW states, as the monitor measures it) RMS <= 0.03 m and max <= 0.10 m, and on an open route the vehicle
-lands within 0.10 m of the route's end point.
+lands within 0.10 m of where the route's paint ends (``Track.route_end_m``).
 
 Each track is short (about 7 m of route: some 20-30 s of sim time with the take-off and the end search) so that the
 ten flights add a few minutes to the suite; the flights follow sim time and the flight phase, never the wall clock
