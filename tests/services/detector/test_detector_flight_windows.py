@@ -88,3 +88,25 @@ def test_the_turn_chosen_at_a_t_is_kept(name: str) -> None:
         assert end != "end", f"frame {i}: end"
         # Turning left: the path's end lies left of the vehicle (+y), past the bar's line, never on its right half.
         assert path[-1][1] > 0.2, f"frame {i}: the path ends at y = {path[-1][1]:.2f} m"
+
+
+def _doubles_back(path: np.ndarray) -> bool:
+    """Whether the path comes back towards the vehicle by more than 0.1 m from the farthest it reaches."""
+    if len(path) < 2:
+        return False
+    away = np.linalg.norm(path, axis=1)
+    return bool(away[-1] < away.max() - 0.1)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 9, open: the width of dashed paint is taken short (7.4-8.2 cm for "
+                   "9.5), and far dashes pass for a hairpin's fold")
+def test_a_dashed_curve_has_no_fold() -> None:
+    """A 9.5 cm dashed loop (no hairpin) at 1 m/s: the path never doubles back. The line's width is taken as
+    7.4-8.2 cm: on each frame the skeleton's distance to the paint's edge counts where it still rises towards a
+    dash's end, and over the frames their lower quartile is taken. Ordinary dashes are then wider than the line by
+    the fold test's 1.5 cm, and dashes far ahead pass for a hairpin's fold: the path goes out and back on 26 of
+    these frames, and on every frame of the corner at window frames 101-122, where the memory kept that way back and
+    the vehicle flew the loop backwards."""
+    frames = replay("dashed-loop-11-v1-f380.npz")
+    back = [i for i, (path, _, _) in enumerate(frames) if _doubles_back(path)]
+    assert not back, f"frames {back}: the path doubles back"

@@ -10,6 +10,7 @@ import math
 
 import cv2
 import numpy as np
+import pytest
 
 from rendered_frames import line
 from services.detector.floor import BirdsEye
@@ -171,3 +172,20 @@ def test_over_a_hairpins_vertex_a_trace_round_the_fold_the_memory_cut_short_is_a
     out_leg = [tip.tolist(), (tip + way_out).tolist()]
     assert distances(found.points[-2:], out_leg).max() <= ON_PAINT_M, "the trace ends on the way out"
     assert (found.points[-1] - tip) @ way_out >= 0.12, "the trace goes on along the way out"
+
+
+@pytest.mark.xfail(strict=True, reason="issue 9, open: the skeleton's distance near a dash's end counts towards the "
+                   "line's width")
+@pytest.mark.parametrize("dash_cells, gap_cells, count", [(12, 10, 3), (10, 10, 2)])
+def test_the_width_of_short_dashes_is_their_width(dash_cells: int, gap_cells: int, count: int) -> None:
+    """Short dashes 7 cm wide in view (1 cm cells): their width is measured within a cell, as a long stripe's is.
+    Counted where the skeleton's distance to the edge still rises towards a dash's end, it comes out at 5.7 cm, and
+    ordinary paint then looks wider than the line by a fold's margin."""
+    paint = np.zeros((120, 80), bool)
+    row = 10
+    for _ in range(count):
+        paint[row:row + dash_cells, 37:44] = True
+        row += dash_cells + gap_cells
+    view = BirdsEye(paint, np.ones(paint.shape, bool), 1.2, 0.4, 0.01)
+    width_m = build_graph(view, DetectorSettings().path_params()).line_width_m
+    assert abs(width_m - 0.07) <= 0.01, f"{width_m * 100:.1f} cm"
