@@ -8,12 +8,18 @@ reason to reinstall the project).
 from __future__ import annotations
 
 import os
+import signal
 import sys
 from pathlib import Path
 
 TESTS = str(Path(__file__).resolve().parent)
 if TESTS not in sys.path:
     sys.path.insert(0, TESTS)
+
+# Started in the background by a shell without job control (`cmd &` in a script), the run inherits SIGINT ignored,
+# and so would every process the tests start: the tests that stop one with SIGINT (Ctrl-C) would wait in vain.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def pytest_xdist_auto_num_workers(config) -> int:

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -25,10 +26,25 @@ def wait_for(condition, what: str) -> None:
         time.sleep(0.02)
 
 
+STARTED: list[subprocess.Popen[bytes]] = []
+
+
+@pytest.fixture(autouse=True)
+def no_tool_left_running() -> Iterator[None]:
+    """A test that fails before its tool has stopped must not leave it (and its busy processes) spinning."""
+    yield
+    while STARTED:
+        tool = STARTED.pop()
+        if tool.poll() is None:
+            os.killpg(tool.pid, signal.SIGKILL)  # its own process group: the busy processes and the command too
+            tool.wait()
+
+
 def start(tmp_path: Path, *command: str) -> tuple[subprocess.Popen[bytes], list[int]]:
     """busy.py with ``command``; returns it and its child processes (two busy ones, then the command's, if any)."""
     tool = subprocess.Popen([*BUSY, *command], stdin=subprocess.DEVNULL, stderr=(tmp_path / "busy.log").open("wb"),
                             start_new_session=True)  # a process group of its own, as a terminal gives a job
+    STARTED.append(tool)
     wanted = 3 if command else 2
     wait_for(lambda: len(children(tool.pid)) >= wanted or tool.poll() is not None, "the busy processes to start")
     if command:
