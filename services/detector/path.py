@@ -1206,6 +1206,9 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
             # The paint across the gap is a junction's, its stub this side pruned as a spur (a dashed T's stem
             # meeting the bar in a dash of its own): on to the junction, not back across the gap by a join there.
             node = inner[1]
+            if node == exit_end:  # the junction the trace is at, with no way on left: going "on" to it never ends
+                end_kind = "open" if _runs_out_of_view(view, painted_end, incoming, params.gap_m) else "end"
+                break
             pieces.append(graph.nodes[node][None, :])
             total += vector_length(graph.nodes[node] - painted_end)
             back = np.array([-math.cos(incoming), -math.sin(incoming)])

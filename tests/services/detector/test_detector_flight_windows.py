@@ -4,6 +4,7 @@ metres away), and a curve leaving the view by its side border is no fold (no pat
 
 from __future__ import annotations
 
+import signal
 import sys
 from pathlib import Path
 
@@ -110,3 +111,24 @@ def test_a_dashed_curve_has_no_fold() -> None:
     frames = replay("dashed-loop-11-v1-f380.npz")
     back = [i for i, (path, _, _) in enumerate(frames) if _doubles_back(path)]
     assert not back, f"frames {back}: the path doubles back"
+
+
+HANG_TIMEOUT_S = 120  # generous: the window replays in about 10 s
+
+
+def test_a_trace_at_a_junction_with_no_way_on_ends() -> None:
+    """Lapping a dashed loop whose dashes meet in a junction of the graph (dashed-loop-s31, 0.5 m/s), the trace stood
+    at a node whose ways were all taken, and the paint across the gap ahead was that same node's: "on to the
+    junction" went nowhere, round and round, and the detector hung at window frame 647 (flight frame 1347)."""
+
+    def hung(*_: object) -> None:
+        raise TimeoutError(f"the window did not replay in {HANG_TIMEOUT_S} s: the trace hangs")
+
+    previous = signal.signal(signal.SIGALRM, hung)
+    signal.alarm(HANG_TIMEOUT_S)
+    try:
+        frames = replay("dashed-loop-s31-v0.5-f700.npz")
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+    assert len(frames) == 660 and all(len(path) >= 2 for path, _, _ in frames[640:]), "a frame without a path"
