@@ -173,6 +173,18 @@ class Graph:
     node_chains: list[list[tuple[int, bool]]]  # per node: (chain index, True if the chain's start is at the node)
     line_width_m: float = 0.0  # the paint's width where it is one stripe (a low quantile over the skeleton)
     gaps: frozenset[int] = frozenset()  # the chains that join the paint across a gap (``_join_gaps``)
+    fold_cues: FoldCues = field(default_factory=lambda: FoldCues())  # what the fold tests measured against
+    ridge_width_m: float = 0.0  # the paint's width on its ridge (``_on_ridge``), where it is one stripe
+
+
+@dataclass(frozen=True, eq=False)
+class FoldCues:
+    """What tells a sharp hairpin's fold from other paint, from more than one frame: ``half_width_m``, the line's
+    half-width on the paint's ridge, which a fold's wedge must exceed (None: this frame's); ``vertices`` (K, 2)
+    floor m, the folds the remembered path went round, where a wedge is kept at less excess (``_fold_excess_m``)."""
+
+    half_width_m: float | None = None
+    vertices: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
 
 @dataclass(frozen=True)
@@ -221,15 +233,17 @@ def skeleton(paint: np.ndarray) -> np.ndarray:
     return skeletonize(closed.astype(bool))
 
 
-def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None = None) -> Graph:
+def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None = None,
+                fold_cues: FoldCues | None = None) -> Graph:
     """The skeleton graph of the view's paint, spurs dropped (not a fold's stripe: ``line_width_m``, the line's
-    width where known better than from this frame alone, tells a fold from a spur)."""
+    width where known better than from this frame alone, and ``fold_cues`` tell a fold from a spur)."""
+    fold_cues = FoldCues() if fold_cues is None else fold_cues
     radius = max(1, int(round(params.cluster_m / view.cell_m / 2)))
     # Everything below is local (a closing, a 3x3 thinning, a dilation by ``radius``, distances inside the paint):
     # on the paint's bounding box with a bare margin wider than all of them it is the same as on the whole grid.
     window = view.paint_window(radius + 3)
     if window is None:
-        return Graph([], np.zeros((0, 2)), [])
+        return Graph([], np.zeros((0, 2)), [], fold_cues=fold_cues)
     row0, row1, col0, col1 = window
     paint = view.paint[row0:row1, col0:col1]
     origin = np.array([row0, col0])
@@ -269,10 +283,18 @@ def build_graph(view: BirdsEye, params: PathParams, line_width_m: float | None =
     inner = skel & view.seen_at_cells(BORDER_TRIM_CELLS, window)
     inner = _off_skeleton_ends(inner, skel & (neighbours == 1), distance)
     stripe_m = 2.0 * lower_quartile(distance[inner]) * view.cell_m if inner.any() else width_m
+    # A fold's excess width is measured against the width on the paint's ridge alone: the low quantile above also
+    # counts where the distance still rises towards a dash's end, and reads short dashes short enough (a 9.5 cm
+    # dashed line as 7.4-8.2 cm) that ordinary dashes far ahead passed for a fold's wedge (dashed-loop-11 was flown
+    # backwards). The rest of the geometry keeps the low quantile it was built and flown with.
+    ridge = _on_ridge(inner, distance)
+    ridge_m = 2.0 * lower_quartile(distance[ridge]) * view.cell_m if ridge.any() else stripe_m
+    if fold_cues.half_width_m is None:
+        fold_cues = FoldCues(0.5 * ridge_m, fold_cues.vertices)
     fold_half_width = 0.5 * (line_width_m if line_width_m else stripe_m)
-    graph = _prune(chains, nodes, params, view, spur_m, fold_half_width)
+    graph = _prune(chains, nodes, params, view, spur_m, fold_half_width, fold_cues)
     graph = _join_gaps(view, graph, params, _stub_reach_m(params, fold_half_width), fold_half_width)
-    return Graph(graph.chains, graph.nodes, graph.node_chains, stripe_m, graph.gaps)
+    return Graph(graph.chains, graph.nodes, graph.node_chains, stripe_m, graph.gaps, fold_cues, ridge_m)
 
 
 CUT_FORK_SLACK_CELLS = 2  # a skeleton fork this much nearer the view's border than the paint's edge (or less) is a cut's
@@ -335,6 +357,22 @@ def _off_skeleton_ends(inner: np.ndarray, ends: np.ndarray, distance: np.ndarray
     disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
     body = inner & (cv2.dilate(ends.astype(np.uint8), disk) == 0)
     return body if np.count_nonzero(body) >= 2 * reach else inner
+
+
+RIDGE_SLACK_CELLS = 0.5  # a skeleton cell within this of the largest distance around it lies on the paint's ridge
+
+
+def _on_ridge(inner: np.ndarray, distance: np.ndarray) -> np.ndarray:
+    """The skeleton cells ``inner`` whose distance to the paint's edge is (within RIDGE_SLACK_CELLS) the largest in
+    their 3 x 3 neighbourhood: along a stripe the distance is level, set by its sides; where it still rises towards
+    a neighbour the skeleton runs into an end or a cut (a dash's end, a sliver the view's border leaves), and the
+    distance there is not the line's half-width (7.5 cm dashes taking off measured 3.8-5.7 cm). Unchanged when too
+    little would be left."""
+    if not inner.any():
+        return inner
+    largest = cv2.dilate(distance, np.ones((3, 3), np.uint8))
+    ridge = inner & (largest - distance <= RIDGE_SLACK_CELLS)
+    return ridge if np.count_nonzero(ridge) >= max(4, np.count_nonzero(inner) // 4) else inner
 
 
 # Neighbour order for walking a chain: the four edge neighbours first, then the diagonals (a staircase would
@@ -458,7 +496,7 @@ def _merge_nodes(chains: list[Chain], nodes: np.ndarray, params: PathParams) -> 
 
 
 def _prune(chains: list[Chain], nodes: np.ndarray, params: PathParams, view: BirdsEye, spur_m: float,
-           fold_half_width: float) -> Graph:
+           fold_half_width: float, fold_cues: FoldCues) -> Graph:
     """Merge close nodes, drop spurs (short chains with a free end at a node, inside the view: one that ends at the
     edge of the view is a branch leaving it, one that is a fold is a sharp hairpin's vertex); list each node's
     chains."""
@@ -471,7 +509,7 @@ def _prune(chains: list[Chain], nodes: np.ndarray, params: PathParams, view: Bir
                 and len(chain.points) >= 3:
             points = chain.points if chain.end == FREE else chain.points[::-1]
             tip = _paint_end(view, points[-1], _heading(points, at_end=True, reach_m=0.1), reach_m=params.spur_m)
-            if _wedge(view, points, tip, fold_half_width) is not None \
+            if _wedge(view, points, tip, fold_half_width, fold_cues) is not None \
                     or _is_stripe_stub(view, points, tip, fold_half_width, params):
                 leaving.add(id(chain))  # kept: a fold, or a junction's arm up to a gap (a dashed junction), not a spur
     while True:
@@ -495,7 +533,7 @@ def _prune(chains: list[Chain], nodes: np.ndarray, params: PathParams, view: Bir
             node_chains[chain.start].append((index, True))
         if chain.end != FREE and (chain.end != chain.start or len(chain.points) > 2):
             node_chains[chain.end].append((index, False))
-    return Graph(chains, nodes, node_chains)
+    return Graph(chains, nodes, node_chains, fold_cues=fold_cues)
 
 
 STUB_WIDTH = (0.75, 1.3)  # a short chain with the paint this many half-widths wide to its end is a piece of stripe
@@ -604,7 +642,7 @@ def _joined(view: BirdsEye, graph: Graph, sources: list, params: PathParams, rea
     joins: list[_GapJoin] = []
     for i, wide in zip(across, widest):
         index, at_start, points, end = sources[i]
-        may_fold = from_paint and wide - half_width >= max(FOLD_EXCESS * half_width, FOLD_EXCESS_MIN_M)
+        may_fold = from_paint and _wide_enough_for_a_fold(wide, half_width, tips[i], graph.fold_cues)
         join = _gap_join(view, graph, params, index, at_start, points, end, float(headings[i]), tips[i],
                          landings[i], piece_at[i], reach_m, half_width, skeleton, may_fold, own[i])
         if join is not None:
@@ -693,7 +731,8 @@ def _gap_join(view: BirdsEye, graph: Graph, params: PathParams, index: int, at_s
     lands)."""
     chain = graph.chains[index]
     node = chain.start if at_start else chain.end
-    if node == FREE and may_fold and half_width > 0 and _wedge(view, points, tip, half_width) is not None:
+    if node == FREE and may_fold and half_width > 0 \
+            and _wedge(view, points, tip, half_width, graph.fold_cues) is not None:
         return None  # a sharp hairpin's vertex: the trace goes round it, not across
     best = skeleton.near(landing, reach_m, label, tip, heading, half_width)
     if best is None:
@@ -935,7 +974,8 @@ def _with_joins(view: BirdsEye, graph: Graph, joins: list[_GapJoin], within_m: f
             node_chains[chain.start].append((index, True))
         if chain.end != FREE and (chain.end != chain.start or len(chain.points) > 2):
             node_chains[chain.end].append((index, False))
-    return Graph(chains, np.array(nodes).reshape(-1, 2), node_chains, gaps=frozenset(gaps))
+    return Graph(chains, np.array(nodes).reshape(-1, 2), node_chains, gaps=frozenset(gaps),
+                 fold_cues=graph.fold_cues)
 
 
 def _straight(a: np.ndarray, b: np.ndarray, step_m: float) -> np.ndarray:
@@ -1391,6 +1431,31 @@ def _arc_position(point: np.ndarray, polyline: np.ndarray) -> float:
 FOLD_PROBE_M = (0.05, 0.6)  # a fold is judged by the paint's width this far back from where it ends
 FOLD_EXCESS = 0.35  # ... wider than the line by this many half-widths (and by FOLD_EXCESS_MIN_M) somewhere there
 FOLD_EXCESS_MIN_M = 0.015
+FOLD_PLATEAU_SHARE = 0.75  # paint within this share of its widest excess ...
+FOLD_PLATEAU_M = 0.15  # ... over this much of the probe is one stripe, not a wedge, ...
+FOLD_SIDE_BY_SIDE = 0.7  # ... unless its excess is this many half-widths (two legs side by side)
+
+
+# At the vertex of a fold the remembered path went round (within KNOWN_FOLD_M of it) a fold is kept at less excess:
+# a thin line's sharp vertex right under the vehicle widens the paint by 1.3-1.7 cm (5 cm line, 157 degrees), within
+# a cell of what an ordinary stripe reads (the distance's levels on 1 cm cells), and the fold, found from further
+# back where its wedge shows whole, was lost over its vertex (hairpin-201). A fold is found at the higher floor.
+KNOWN_FOLD_M = 0.15
+FOLD_EXCESS_KNOWN_MIN_M = 0.01
+
+
+def _fold_excess_m(half_width: float, tip: np.ndarray, vertices: np.ndarray) -> float:
+    """How much wider (m) than a line ``half_width`` wide the paint near the end ``tip`` must be for a fold there,
+    given the fold ``vertices`` the remembered path knows."""
+    known = len(vertices) > 0 and float(norms(vertices - tip[None, :]).min()) <= KNOWN_FOLD_M
+    return max(FOLD_EXCESS * half_width, FOLD_EXCESS_KNOWN_MIN_M if known else FOLD_EXCESS_MIN_M)
+
+
+def _wide_enough_for_a_fold(radius: float, half_width: float, tip: np.ndarray, cues: FoldCues) -> bool:
+    """Whether paint of half-width ``radius`` near the end ``tip`` is wide enough for a fold's wedge, against the
+    fold cues' half-width (else ``half_width``)."""
+    reference = cues.half_width_m if cues.half_width_m else half_width
+    return radius - reference >= _fold_excess_m(reference, tip, cues.vertices)
 
 
 def _other_end(graph: Graph, index: int, end: int) -> int:
@@ -1408,29 +1473,39 @@ def _radius_along(view: BirdsEye, points: np.ndarray) -> np.ndarray:
     return result
 
 
-def _wedge(view: BirdsEye, points: np.ndarray, tip: np.ndarray, half_width: float) -> np.ndarray | None:
+def _wedge(view: BirdsEye, points: np.ndarray, tip: np.ndarray, half_width: float,
+           cues: FoldCues) -> np.ndarray | None:
     """(N,) how far each of ``points`` (a polyline ending at the paint's end ``tip``) lies between two legs of the
-    line (half their centrelines' separation, m), when the paint there is a wedge narrowing to the tip: two legs
-    side by side meeting at a sharp hairpin's vertex; None when it is a single stripe (an end, a gap)."""
+    line (half their centrelines' separation, m, for a line ``half_width`` wide), when the paint there is a wedge
+    narrowing to the tip: two legs side by side meeting at a sharp hairpin's vertex; None when it is a single stripe
+    (an end, a gap). Its width is judged against the fold ``cues``' half-width (else ``half_width``)."""
     # Each point's distance along the polyline to the tip: the steps from it on, summed from the tip back.
     to_tip = norms(step_vectors(np.concatenate([points, tip[None, :]])))[::-1].cumsum()[::-1]
     probe = (to_tip >= FOLD_PROBE_M[0]) & (to_tip <= FOLD_PROBE_M[1])
     if not probe.any():
         return None
-    excess = _radius_along(view, points) - half_width
+    radius = _radius_along(view, points)
+    reference = cues.half_width_m if cues.half_width_m else half_width
+    excess = radius - reference
     widest = float(excess[probe].max())
-    if widest < max(FOLD_EXCESS * half_width, FOLD_EXCESS_MIN_M):
+    if widest < _fold_excess_m(reference, tip, cues.vertices):
         return None
     near_tip = to_tip <= 0.04
     if near_tip.any() and float(excess[near_tip].min()) > 0.5 * widest:
         return None  # wide up to its end: a blob, not two legs meeting at a vertex
+    # Two legs meeting at a vertex are widest only where they part; paint as wide over a long stretch is one stripe
+    # wider than the line (or its width misread by a cell far in the view: a 6.5 cm T's bar read 8 cm all along),
+    # unless it is nearly twice the line's width there: two legs side by side.
+    plateau = to_tip[probe & (excess >= FOLD_PLATEAU_SHARE * widest)]
+    if float(plateau.max() - plateau.min()) >= FOLD_PLATEAU_M and widest < FOLD_SIDE_BY_SIDE * reference:
+        return None
     # Two straight legs part steadily from the vertex: halfway to where it is widest, about half as wide (a
     # junction's corner just behind a line's end widens only there).
     at_widest = float(to_tip[probe][int(np.argmax(excess[probe]))])
     halfway = int(np.argmin(np.abs(to_tip - 0.5 * at_widest)))
     if excess[halfway] < 0.25 * widest:
         return None
-    return np.clip(excess, 0.0, None)
+    return np.clip(radius - half_width, 0.0, None)
 
 
 def _toward(points: np.ndarray, tip: np.ndarray) -> np.ndarray:
@@ -1447,7 +1522,7 @@ def _is_fold_stub(view: BirdsEye, graph: Graph, way: tuple[int, bool], half_widt
     points = _oriented(chain, at_start)
     # Where it leaves the view, the wedge is judged on what is seen (a stripe cut by the border does not narrow).
     tip = _paint_end(view, points[-1], _heading(points, at_end=True, reach_m=0.1), reach_m=params.spur_m)
-    if _wedge(view, points, tip, half_width) is None:
+    if _wedge(view, points, tip, half_width, graph.fold_cues) is None:
         return False
     # A T's bar cut at a slant by the view's border narrows to the cut's corner like a fold: no fold there (as at a
     # free end), else the bar's other half is taken as the fold's leg back and the T is never asked about.
@@ -1468,7 +1543,7 @@ def _fold(view: BirdsEye, graph: Graph, chain_index: int, walked: np.ndarray, ti
     if len(walked) < 2:
         return None
     chain = _toward(graph.chains[chain_index].points, tip)
-    if len(chain) < 3 or len(walked) < 2 or _wedge(view, chain, tip, half_width) is None:
+    if len(chain) < 3 or len(walked) < 2 or _wedge(view, chain, tip, half_width, graph.fold_cues) is None:
         return None
     axis, normal = _fold_axis(chain, tip)
 
@@ -1570,7 +1645,7 @@ def _leaving_fold(view: BirdsEye, graph: Graph, index: int, exit_end: int, start
         return None
     points = chain.points if chain.end == FREE else chain.points[::-1]  # toward the free end (the vertex)
     tip = _paint_end(view, points[-1], _heading(points, at_end=True, reach_m=0.1), reach_m=params.spur_m)
-    if _wedge(view, points, tip, half_width) is None:
+    if _wedge(view, points, tip, half_width, graph.fold_cues) is None:
         return None
     _, normal = _fold_axis(points, tip)
     offset = float((start - tip) @ normal)

@@ -32,8 +32,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.detector.floor import BirdsEye, CapturePose
-from services.detector.path import (BranchingPoint, PathParams, Trace, arc_lengths, build_graph, lower_quartile, norms,
-                                    point_along, row_dots, step_vectors, trace, unfold, vector_length)
+from services.detector.path import (BranchingPoint, FoldCues, PathParams, Trace, arc_lengths, build_graph,
+                                    lower_quartile, norms, point_along, row_dots, step_vectors, trace, unfold,
+                                    vector_length)
 
 log = logging.getLogger(__name__)
 
@@ -262,8 +263,10 @@ class RouteTracker:
     chooser: BranchChooser = field(init=False)
     _memory: _Memory | None = field(default=None, init=False)
     # The line's width in the last frames: a frame that sees only a sharp hairpin's vertex (both legs in one
-    # stripe) sees no single stripe to measure it on.
+    # stripe) sees no single stripe to measure it on. And its width on the paint's ridge, which the fold test
+    # measures a wedge against (``FoldCues``).
     _widths: deque[float] = field(default_factory=lambda: deque(maxlen=WIDTH_FRAMES), init=False)
+    _ridge_widths: deque[float] = field(default_factory=lambda: deque(maxlen=WIDTH_FRAMES), init=False)
 
     def __post_init__(self) -> None:
         self.chooser = BranchChooser(self.params)
@@ -272,10 +275,15 @@ class RouteTracker:
         self.chooser.reset()
         self._memory = None
         self._widths.clear()
+        self._ridge_widths.clear()
 
     def line_width_m(self) -> float | None:
         """The line's width (m) over the last frames (their lower quartile: a fold widens the paint), or None."""
         return lower_quartile(np.array(self._widths)) if self._widths else None
+
+    def ridge_width_m(self) -> float | None:
+        """The line's width on the paint's ridge (m) over the last frames (their lower quartile), or None."""
+        return lower_quartile(np.array(self._ridge_widths)) if self._ridge_widths else None
 
     def reset_memory(self) -> None:
         """Forget the remembered path (the branching points met are kept)."""
@@ -289,9 +297,14 @@ class RouteTracker:
             memory = self._memory = None
         remembered = None if memory is None else frame.to_floor(memory.points_world)
         origin = np.zeros(2)
-        graph = build_graph(view, self.path_params, self.line_width_m())
+        ridge = self.ridge_width_m()
+        cues = FoldCues(0.5 * ridge if ridge else None,
+                        fold_vertices(remembered) if remembered is not None else np.zeros((0, 2)))
+        graph = build_graph(view, self.path_params, self.line_width_m(), cues)
         if graph.line_width_m > 0:
             self._widths.append(graph.line_width_m)
+        if graph.ridge_width_m > 0:
+            self._ridge_widths.append(graph.ridge_width_m)
         width = self.line_width_m()
         decisions: list[Decision] = []
 
@@ -478,3 +491,23 @@ def _wide(params: PathParams) -> PathParams:
     """The first trace of a stream looks further for paint under the vehicle."""
     return PathParams(params.gap_m, params.spur_m, params.cluster_m, params.branch_probe_m,
                       max(params.start_radius_m, 0.6), params.max_length_m)
+
+
+FOLD_VERTEX_REACH_M = 0.1  # a fold's vertex: where the path turns back ...
+FOLD_VERTEX_TURN_DEG = 120.0  # ... by this much or more, between this far before it and this far after it
+
+
+def fold_vertices(points: np.ndarray) -> np.ndarray:
+    """(K, 2) the points of the polyline ``points`` (N, 2) where it turns back: the way from FOLD_VERTEX_REACH_M
+    before each point to it and the way on to FOLD_VERTEX_REACH_M after it differ by FOLD_VERTEX_TURN_DEG or more
+    (both at least half that long: not at the polyline's ends)."""
+    if len(points) < 3:
+        return np.zeros((0, 2))
+    along = arc_lengths(points)
+    before = np.column_stack([np.interp(along - FOLD_VERTEX_REACH_M, along, points[:, i]) for i in (0, 1)])
+    after = np.column_stack([np.interp(along + FOLD_VERTEX_REACH_M, along, points[:, i]) for i in (0, 1)])
+    into, out = points - before, after - points
+    into_m, out_m = norms(into), norms(out)
+    long_enough = (into_m >= 0.5 * FOLD_VERTEX_REACH_M) & (out_m >= 0.5 * FOLD_VERTEX_REACH_M)
+    cosine = row_dots(into, out) / np.maximum(into_m * out_m, 1e-12)
+    return points[long_enough & (cosine <= math.cos(math.radians(FOLD_VERTEX_TURN_DEG)))]

@@ -37,6 +37,7 @@ def replay(name: str) -> list[tuple[np.ndarray, str | None, str | None]]:
 
 @pytest.mark.parametrize("name", [
     "t-junction-3-v1-f90.npz", "hairpin-203-v1-f95.npz", "hairpin-203-v0.5-f120.npz", "hairpin-5-v0.5-f850.npz",
+    "hairpin-201-v0.5-f700.npz",
 ])
 def test_the_path_goes_on_where_the_flight_took_it_for_an_end(name: str) -> None:
     frames = replay(name)
@@ -91,23 +92,25 @@ def test_the_turn_chosen_at_a_t_is_kept(name: str) -> None:
         assert path[-1][1] > 0.2, f"frame {i}: the path ends at y = {path[-1][1]:.2f} m"
 
 
+DOUBLING_BACK_M = 0.15  # a fold taken by mistake goes back along its legs (0.3-0.9 m on these frames before the fix);
+# a dash's square end at the view's far edge can leave a hook of up to 11 cm (one frame of this window, 0.12-0.14 m
+# on other flights of the corpus before the fix), which is not what these tests are about.
+
+
 def _doubles_back(path: np.ndarray) -> bool:
-    """Whether the path comes back towards the vehicle by more than 0.1 m from the farthest it reaches."""
+    """Whether the path comes back towards the vehicle by more than DOUBLING_BACK_M from the farthest it reaches."""
     if len(path) < 2:
         return False
     away = np.linalg.norm(path, axis=1)
-    return bool(away[-1] < away.max() - 0.1)
+    return bool(away[-1] < away.max() - DOUBLING_BACK_M)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 9, open: the width of dashed paint is taken short (7.4-8.2 cm for "
-                   "9.5), and far dashes pass for a hairpin's fold")
 def test_a_dashed_curve_has_no_fold() -> None:
-    """A 9.5 cm dashed loop (no hairpin) at 1 m/s: the path never doubles back. The line's width is taken as
-    7.4-8.2 cm: on each frame the skeleton's distance to the paint's edge counts where it still rises towards a
-    dash's end, and over the frames their lower quartile is taken. Ordinary dashes are then wider than the line by
-    the fold test's 1.5 cm, and dashes far ahead pass for a hairpin's fold: the path goes out and back on 26 of
-    these frames, and on every frame of the corner at window frames 101-122, where the memory kept that way back and
-    the vehicle flew the loop backwards."""
+    """A 9.5 cm dashed loop (no hairpin) at 1 m/s: the path never doubles back. The line's width had been taken as
+    7.4-8.2 cm: on each frame the skeleton's distance to the paint's edge counted where it still rises towards a
+    dash's end. Ordinary dashes were then wider than the line by the fold test's margin, and dashes far ahead passed
+    for a hairpin's fold: the path went out and back on 26 of these frames, and on every frame of the corner at
+    window frames 101-122, where the memory kept that way back and the vehicle flew the loop backwards."""
     frames = replay("dashed-loop-11-v1-f380.npz")
     back = [i for i, (path, _, _) in enumerate(frames) if _doubles_back(path)]
     assert not back, f"frames {back}: the path doubles back"

@@ -14,7 +14,8 @@ import pytest
 
 from rendered_frames import line
 from services.detector.floor import BirdsEye
-from services.detector.path import build_graph, trace
+from services.detector.path import FoldCues, build_graph, trace
+from services.detector.route import fold_vertices
 from services.detector.settings import DetectorSettings
 from test_detector_path import ON_PAINT_M, along, distances, fly, scene_of  # noqa: F401 (scene_of: the fixture)
 
@@ -174,18 +175,57 @@ def test_over_a_hairpins_vertex_a_trace_round_the_fold_the_memory_cut_short_is_a
     assert (found.points[-1] - tip) @ way_out >= 0.12, "the trace goes on along the way out"
 
 
-@pytest.mark.xfail(strict=True, reason="issue 9, open: the skeleton's distance near a dash's end counts towards the "
-                   "line's width")
 @pytest.mark.parametrize("dash_cells, gap_cells, count", [(12, 10, 3), (10, 10, 2)])
 def test_the_width_of_short_dashes_is_their_width(dash_cells: int, gap_cells: int, count: int) -> None:
-    """Short dashes 7 cm wide in view (1 cm cells): their width is measured within a cell, as a long stripe's is.
-    Counted where the skeleton's distance to the edge still rises towards a dash's end, it comes out at 5.7 cm, and
-    ordinary paint then looks wider than the line by a fold's margin."""
+    """Short dashes 7 cm wide in view (1 cm cells): the width a fold's wedge is measured against (on the paint's
+    ridge) is theirs within a cell, as a long stripe's is. Counted where the skeleton's distance to the edge still
+    rises towards a dash's end (as the line's width for the rest of the geometry still is), it comes out at 5.7 cm,
+    and ordinary paint looked wider than the line by a fold's margin."""
     paint = np.zeros((120, 80), bool)
     row = 10
     for _ in range(count):
         paint[row:row + dash_cells, 37:44] = True
         row += dash_cells + gap_cells
     view = BirdsEye(paint, np.ones(paint.shape, bool), 1.2, 0.4, 0.01)
-    width_m = build_graph(view, DetectorSettings().path_params()).line_width_m
+    width_m = build_graph(view, DetectorSettings().path_params()).ridge_width_m
     assert abs(width_m - 0.07) <= 0.01, f"{width_m * 100:.1f} cm"
+
+
+def test_a_stripe_wider_than_the_line_all_along_is_no_fold() -> None:
+    """A straight 10 cm stripe ending in view, on a route whose line is 6.5 cm: wider than the line by more than a
+    fold's margin all along, but as wide over 0.4 m, not widest only where two legs part. The trace ends at its end;
+    taken for a fold's wedge, it went back down the stripe by 0.71 m (a 6.5 cm T's bar read 8 cm all along far in
+    the view: t-junction-8), also where the remembered path knows a fold at its end (the lower bar there)."""
+    cell, x_top, y_left = 0.01, 1.2, 0.6
+    paint = np.zeros((120, 120), bool)
+    paint[40:120, 56:66] = True
+    view = BirdsEye(paint, np.ones(paint.shape, bool), x_top, y_left, cell)
+    tip = np.array([x_top - 40 * cell, y_left - 61 * cell])
+    params = DetectorSettings().path_params()
+    for cues in (FoldCues(0.0325), FoldCues(0.0325, tip[None, :])):
+        graph = build_graph(view, params, 0.065, cues)
+        found = trace(view, graph, np.array([0.05, tip[1]]), 0.0, params, lambda point: None, 0.065)
+        assert found is not None
+        came_back_m = float(found.points[:, 0].max() - found.points[-1, 0])
+        assert came_back_m <= 0.02, f"fold vertices {cues.vertices}: the path comes back {came_back_m:.2f} m"
+        assert found.points[-1, 0] >= tip[0] - 0.05, "the path runs to the stripe's end"
+
+
+def v_path(turn_deg: float, spacing_m: float = 0.02, leg_m: float = 0.5) -> np.ndarray:
+    """A polyline along +x to (leg_m, 0), then turning left by ``turn_deg`` for leg_m more."""
+    steps = np.arange(spacing_m, leg_m + 1e-9, spacing_m)
+    way_out = np.array([math.cos(math.radians(turn_deg)), math.sin(math.radians(turn_deg))])
+    into = np.column_stack([np.concatenate([[0.0], steps]), np.zeros(len(steps) + 1)])
+    return np.vstack([into, np.array([leg_m, 0.0]) + steps[:, None] * way_out])
+
+
+@pytest.mark.parametrize("turn_deg, is_fold", [(0.0, False), (90.0, False), (110.0, False), (135.0, True),
+                                               (157.0, True), (175.0, True)])
+def test_a_remembered_folds_vertex_is_where_the_path_turns_back(turn_deg: float, is_fold: bool) -> None:
+    """The fold vertices of a remembered path: where it turns back by 120 degrees or more within 10 cm either side
+    (a hairpin's), none at a right angle or on a straight, and none at the path's ends."""
+    vertices = fold_vertices(v_path(turn_deg))
+    if not is_fold:
+        assert len(vertices) == 0, f"{turn_deg} degrees: {vertices}"
+    else:
+        assert len(vertices) >= 1 and np.all(np.linalg.norm(vertices - [0.5, 0.0], axis=1) <= 0.05), vertices
