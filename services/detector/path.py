@@ -165,6 +165,20 @@ class Chain:
 
 
 @dataclass(frozen=True, eq=False)
+class FoldCues:
+    """What tells a sharp hairpin's fold from other paint, from more than one frame: ``half_width_m``, the line's
+    half-width on the paint's ridge, which a fold's wedge must exceed (None: this frame's); ``vertices`` (K, 2)
+    floor m, the folds the remembered path went round, where a wedge is kept at less excess (``_fold_excess_m``)."""
+
+    half_width_m: float | None = None
+    vertices: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+    def reference_m(self, half_width: float) -> float:
+        """The half-width (m) a fold's wedge is measured against: the cues' own, else ``half_width``."""
+        return self.half_width_m if self.half_width_m else half_width
+
+
+@dataclass(frozen=True, eq=False)
 class Graph:
     """Skeleton graph: chains, node centres (K, 2) floor m, and the chains at each node (chain index, which end)."""
 
@@ -173,18 +187,8 @@ class Graph:
     node_chains: list[list[tuple[int, bool]]]  # per node: (chain index, True if the chain's start is at the node)
     line_width_m: float = 0.0  # the paint's width where it is one stripe (a low quantile over the skeleton)
     gaps: frozenset[int] = frozenset()  # the chains that join the paint across a gap (``_join_gaps``)
-    fold_cues: FoldCues = field(default_factory=lambda: FoldCues())  # what the fold tests measured against
+    fold_cues: FoldCues = field(default_factory=FoldCues)  # what the fold tests measured against
     ridge_width_m: float = 0.0  # the paint's width on its ridge (``_on_ridge``), where it is one stripe
-
-
-@dataclass(frozen=True, eq=False)
-class FoldCues:
-    """What tells a sharp hairpin's fold from other paint, from more than one frame: ``half_width_m``, the line's
-    half-width on the paint's ridge, which a fold's wedge must exceed (None: this frame's); ``vertices`` (K, 2)
-    floor m, the folds the remembered path went round, where a wedge is kept at less excess (``_fold_excess_m``)."""
-
-    half_width_m: float | None = None
-    vertices: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
 
 @dataclass(frozen=True)
@@ -1383,6 +1387,23 @@ def _fold_at(points: np.ndarray, within_m: float) -> float | None:
     return None
 
 
+def fold_vertices(points: np.ndarray) -> np.ndarray:
+    """(K, 2) every point of the polyline ``points`` (N, 2) where it turns back by more than HINT_FOLD_COS allows:
+    its heading over HINT_FOLD_ARM_M before the point against its heading over HINT_FOLD_ARM_M after it (both at
+    least half that long: not at the polyline's ends). ``_fold_at``'s test, at every point and without the rounded
+    turn between the arms."""
+    if len(points) < 3:
+        return np.zeros((0, 2))
+    along = arc_lengths(points)
+    before = np.column_stack([np.interp(along - HINT_FOLD_ARM_M, along, points[:, i]) for i in (0, 1)])
+    after = np.column_stack([np.interp(along + HINT_FOLD_ARM_M, along, points[:, i]) for i in (0, 1)])
+    inward, outward = points - before, after - points
+    inward_m, outward_m = norms(inward), norms(outward)
+    long_enough = (inward_m >= 0.5 * HINT_FOLD_ARM_M) & (outward_m >= 0.5 * HINT_FOLD_ARM_M)
+    cosine = row_dots(inward, outward) / np.maximum(inward_m * outward_m, 1e-12)
+    return points[long_enough & (cosine <= HINT_FOLD_COS)]
+
+
 def _round_the_fold(points: np.ndarray, hint: np.ndarray) -> bool:
     """Whether the polyline ``points`` goes round the fold the polyline ``hint`` turns back at: both turn back, the
     trace's excursion off the hint stays near the hint's vertex, and past its own turn the trace runs along the
@@ -1454,7 +1475,7 @@ def _fold_excess_m(half_width: float, tip: np.ndarray, vertices: np.ndarray) -> 
 def _wide_enough_for_a_fold(radius: float, half_width: float, tip: np.ndarray, cues: FoldCues) -> bool:
     """Whether paint of half-width ``radius`` near the end ``tip`` is wide enough for a fold's wedge, against the
     fold cues' half-width (else ``half_width``)."""
-    reference = cues.half_width_m if cues.half_width_m else half_width
+    reference = cues.reference_m(half_width)
     return radius - reference >= _fold_excess_m(reference, tip, cues.vertices)
 
 
@@ -1485,7 +1506,7 @@ def _wedge(view: BirdsEye, points: np.ndarray, tip: np.ndarray, half_width: floa
     if not probe.any():
         return None
     radius = _radius_along(view, points)
-    reference = cues.half_width_m if cues.half_width_m else half_width
+    reference = cues.reference_m(half_width)
     excess = radius - reference
     widest = float(excess[probe].max())
     if widest < _fold_excess_m(reference, tip, cues.vertices):

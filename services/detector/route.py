@@ -33,8 +33,8 @@ import numpy as np
 
 from services.detector.floor import BirdsEye, CapturePose
 from services.detector.path import (BranchingPoint, FoldCues, PathParams, Trace, arc_lengths, build_graph,
-                                    lower_quartile, norms, point_along, row_dots, step_vectors, trace, unfold,
-                                    vector_length)
+                                    fold_vertices, lower_quartile, norms, point_along, row_dots, step_vectors,
+                                    trace, unfold, vector_length)
 
 log = logging.getLogger(__name__)
 
@@ -491,23 +491,3 @@ def _wide(params: PathParams) -> PathParams:
     """The first trace of a stream looks further for paint under the vehicle."""
     return PathParams(params.gap_m, params.spur_m, params.cluster_m, params.branch_probe_m,
                       max(params.start_radius_m, 0.6), params.max_length_m)
-
-
-FOLD_VERTEX_REACH_M = 0.1  # a fold's vertex: where the path turns back ...
-FOLD_VERTEX_TURN_DEG = 120.0  # ... by this much or more, between this far before it and this far after it
-
-
-def fold_vertices(points: np.ndarray) -> np.ndarray:
-    """(K, 2) the points of the polyline ``points`` (N, 2) where it turns back: the way from FOLD_VERTEX_REACH_M
-    before each point to it and the way on to FOLD_VERTEX_REACH_M after it differ by FOLD_VERTEX_TURN_DEG or more
-    (both at least half that long: not at the polyline's ends)."""
-    if len(points) < 3:
-        return np.zeros((0, 2))
-    along = arc_lengths(points)
-    before = np.column_stack([np.interp(along - FOLD_VERTEX_REACH_M, along, points[:, i]) for i in (0, 1)])
-    after = np.column_stack([np.interp(along + FOLD_VERTEX_REACH_M, along, points[:, i]) for i in (0, 1)])
-    into, out = points - before, after - points
-    into_m, out_m = norms(into), norms(out)
-    long_enough = (into_m >= 0.5 * FOLD_VERTEX_REACH_M) & (out_m >= 0.5 * FOLD_VERTEX_REACH_M)
-    cosine = row_dots(into, out) / np.maximum(into_m * out_m, 1e-12)
-    return points[long_enough & (cosine <= math.cos(math.radians(FOLD_VERTEX_TURN_DEG)))]

@@ -14,8 +14,7 @@ import pytest
 
 from rendered_frames import line
 from services.detector.floor import BirdsEye
-from services.detector.path import FoldCues, build_graph, trace
-from services.detector.route import fold_vertices
+from services.detector.path import FoldCues, build_graph, fold_vertices, trace
 from services.detector.settings import DetectorSettings
 from test_detector_path import ON_PAINT_M, along, distances, fly, scene_of  # noqa: F401 (scene_of: the fixture)
 
