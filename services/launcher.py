@@ -30,6 +30,10 @@ others and exits 3. A service that refuses its configuration (exit 2) ends the r
 Every service's stderr passes through the launcher line by line (so it can quote the last one), except the
 monitor's when the launcher's stderr is a terminal (its status line updates in place there).
 
+Where each process runs (``--placement``): for one vehicle in real time the detector and navigator get half of the
+CPUs this process may use and every other process the other half (``split``); in lockstep, for a fleet and for a
+dry run the OS places them all (``shared``). See :func:`place` for why.
+
 With ``--vehicles N`` it flies a fleet: vehicles ``mav0`` .. ``mav{N-1}`` (or ``--id`` as the prefix), each with its
 own camera_sim (its own pybullet world, so they all fly the same route without meeting), detector and navigator,
 all clients of the one router.
@@ -52,6 +56,7 @@ from __future__ import annotations
 import argparse
 import collections
 import ctypes
+import dataclasses
 import json
 import logging
 import os
@@ -63,7 +68,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -94,6 +99,8 @@ DRY_RUN_REPORT_WAIT_S = 60.0  # interrupted dry run: how long the monitor may ta
 DRY_RUN_PARTNERS = "detector,navigator,monitor"  # what the camera waits for before its first frame
 DRY_RUN_PARTNERS_WAIT_S = 120.0  # ... for as long as this: a file's frames are lost to a monitor not yet up
 SIM_ONLY_OPTIONS = ("--world", "--clock", "--laps", "--vehicles")  # meaningless without a simulator
+SPLIT, SHARED = "split", "shared"  # --placement
+FLIGHT_SOFTWARE = ("detector", "navigator")  # what would run on the vehicle's own computer: its CPUs with a split
 
 
 @dataclass(frozen=True)
@@ -105,6 +112,7 @@ class ServiceSpec:
     args: tuple[str, ...]
     module: str | None = None
     vehicle_id: str | None = None  # set for a fleet's per-vehicle services: their names carry it
+    cpus: tuple[int, ...] | None = None  # the CPUs it may run on (None: any, the OS places it)
 
     @property
     def name(self) -> str:
@@ -157,6 +165,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--restarts", type=int, default=DEFAULT_RESTARTS, metavar="N",
                         help=f"times a dead {' or '.join(RESTARTABLE)} is started again before the run is given up "
                              f"(default {DEFAULT_RESTARTS})")
+    parser.add_argument("--placement", choices=(SPLIT, SHARED), default=None,
+                        help=f"{SPLIT}: the detector and navigator on half of the CPUs, the other services on the "
+                             f"other half; {SHARED}: the OS places every process (default {SPLIT} for one vehicle "
+                             f"in real time, else {SHARED})")
     parser.add_argument("--camera", metavar="SOURCE", default=None,
                         help="a dry run on real footage instead of a flight: a video file, a folder of images, a "
                              "device (/dev/video0 or 0) or a stream URL; no simulator, commands recorded only")
@@ -278,6 +290,48 @@ def plan_services(args: argparse.Namespace, run_dir: Path, credentials_dir: Path
     return specs
 
 
+def usable_cpus() -> tuple[int, ...]:
+    """The CPUs this process may run on (its affinity), in order."""
+    return tuple(sorted(os.sched_getaffinity(0)))
+
+
+def placement_of(args: argparse.Namespace) -> str:
+    """``--placement``, or its default: split for one vehicle flying in real time, shared otherwise."""
+    if args.placement is not None:
+        return args.placement
+    one_vehicle_flight = args.camera is None and args.vehicles == 1
+    return SPLIT if one_vehicle_flight and args.clock == "realtime" else SHARED
+
+
+def place(specs: Sequence[ServiceSpec], placement: str, cpus: Sequence[int]) -> list[ServiceSpec]:
+    """The specs with their CPUs set for ``placement``.
+
+    ``split``: the flight software (detector and navigator: what would run on the vehicle's computer) on the upper
+    half of ``cpus``, everything else (the simulator or camera, the monitor, the router, the view) on the
+    lower half. In real time each frame must be answered before the next: the simulator's next render and the
+    monitor's recording then run beside the detector instead of taking turns with it on one core, so a busy
+    machine stretches the detector's frame less. ``shared``: the OS places every process anywhere (the specs as
+    they are). A split needs at least 2 CPUs (ValueError)."""
+    if placement == SHARED:
+        return list(specs)
+    if len(cpus) < 2:
+        raise ValueError(f"--placement {SPLIT}: needs at least 2 CPUs, this process may use {len(cpus)}")
+    world, vehicle = tuple(cpus[:len(cpus) - len(cpus) // 2]), tuple(cpus[len(cpus) - len(cpus) // 2:])
+    return [dataclasses.replace(spec, cpus=vehicle if spec.service in FLIGHT_SOFTWARE else world) for spec in specs]
+
+
+def describe_placement(specs: Sequence[ServiceSpec]) -> str:
+    """"detector, navigator on CPU 1; router, camera_sim, monitor on CPU 0" (or "any CPU" when not placed)."""
+    groups: dict[tuple[int, ...], list[str]] = {}
+    for spec in specs:
+        if spec.cpus is not None:
+            groups.setdefault(spec.cpus, []).append(spec.name)
+    if not groups:
+        return "every service on any CPU (the OS places them)"
+    return "; ".join(f"{', '.join(names)} on CPU{'s' if len(cpus) > 1 else ''} {','.join(map(str, cpus))}"
+                     for cpus, names in sorted(groups.items(), key=lambda item: -item[0][0]))
+
+
 def route_plan_of(args: argparse.Namespace) -> tuple[str, ...]:
     """The route plan flown: ``--route-plan``, else the track file's own ``route_plan`` (empty: none)."""
     given = getattr(args, "route_plan", None)
@@ -317,6 +371,9 @@ def write_launch_file(run_dir: Path, argv: Sequence[str], specs: Sequence[Servic
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
         info = launch_info(["mavline", "up", *argv], {spec.name: spec.args for spec in specs}, os.environ)
+        for spec in specs:
+            if spec.cpus is not None:
+                info["services"][spec.name]["cpus"] = list(spec.cpus)
         (run_dir / "launch.json").write_text(json.dumps(info, indent=2) + "\n")
     except (OSError, TypeError, ValueError) as exc:
         log.warning("could not write %s: %s", run_dir / "launch.json", exc)
@@ -326,6 +383,16 @@ def _die_with_parent() -> None:
     """Runs in each child before exec: the kernel sends it SIGTERM if the launcher dies, so no orphans remain."""
     PR_SET_PDEATHSIG = 1
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def _child_setup(cpus: tuple[int, ...] | None) -> Callable[[], None]:
+    """What each child runs before exec: :func:`_die_with_parent`, and its CPUs (before it starts any thread, so
+    that Zenoh's threads and OpenCV's pool keep to them too)."""
+    def setup() -> None:
+        _die_with_parent()
+        if cpus is not None:
+            os.sched_setaffinity(0, cpus)
+    return setup
 
 
 def describe_exit(returncode: int) -> str:
@@ -383,7 +450,7 @@ class ProcessGroup:
     def start(self, spec: ServiceSpec, env: dict[str, str] | None = None) -> None:
         log.debug("starting %s: %s", spec.name, " ".join(spec.argv))
         piped = spec.name not in self._pass_through
-        proc = subprocess.Popen(spec.argv, preexec_fn=_die_with_parent, env=env, stdin=subprocess.DEVNULL,
+        proc = subprocess.Popen(spec.argv, preexec_fn=_child_setup(spec.cpus), env=env, stdin=subprocess.DEVNULL,
                                 stderr=subprocess.PIPE if piped else None)
         self.processes[spec.name] = proc
         self.starts[spec.name] += 1
@@ -529,6 +596,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         except credentials.CredentialError as exc:
             problems.append(str(exc))
         tls_listen = tls_listen or free_tls_endpoint()
+    placement, cpus = placement_of(args), usable_cpus()
+    if placement == SPLIT and len(cpus) < 2:
+        if args.placement == SPLIT:
+            problems.append(f"--placement {SPLIT}: needs at least 2 CPUs, this process may use {len(cpus)}")
+        placement = SHARED
     if problems:
         print(f"mavline up: error: {problems[0]}", file=sys.stderr)
         return EXIT_CONFIG
@@ -542,7 +614,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     started = time.monotonic()
     hard_deadline = None if args.timeout is None else (started + args.timeout + 120.0
                                                         + (DRY_RUN_PARTNERS_WAIT_S if dry_run else 0.0))
-    specs = plan_services(args, run_dir, credentials_dir, tls_listen)
+    specs = place(plan_services(args, run_dir, credentials_dir, tls_listen), placement, cpus)
     write_launch_file(run_dir, list(sys.argv[1:] if argv is None else argv), specs)
     incomplete = False  # a dry run that did not play its footage to the end, whatever metrics.json says
     try:
@@ -556,6 +628,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                      f" with {args.vehicles} vehicles" if args.vehicles > 1 else "", run_dir, args.listen,
                      "INSECURE: anyone may publish" if args.insecure else
                      f"watch only; the services on {tls_listen}" + (f" with {args.certs}" if args.certs else ""))
+        if placement == SPLIT:
+            log.info("placement: %s", describe_placement(specs))
         if args.view is not None:
             log.info("live view on ws://127.0.0.1:%d (Foxglove: Open connection -> Foxglove WebSocket)", args.view)
         by_name = {spec.name: spec for spec in specs}

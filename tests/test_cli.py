@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -131,3 +133,56 @@ def test_fleet_ids_take_the_id_as_prefix() -> None:
     args = launcher.build_parser().parse_args(["--vehicles", "2", "--id", "drone"])
     assert launcher.vehicle_ids(args) == ["drone0", "drone1"]
     assert launcher.vehicle_ids(launcher.build_parser().parse_args([])) == ["mav0"]
+
+
+def test_placement_splits_one_vehicle_in_real_time_only() -> None:
+    def placement(*argv: str) -> str:
+        return launcher.placement_of(launcher.build_parser().parse_args(list(argv)))
+
+    assert placement() == launcher.SPLIT
+    assert placement("--clock", "lockstep") == launcher.SHARED
+    assert placement("--vehicles", "2") == launcher.SHARED
+    assert placement("--camera", "walk.mp4") == launcher.SHARED
+    assert placement("--clock", "lockstep", "--placement", "split") == launcher.SPLIT
+    assert placement("--placement", "shared") == launcher.SHARED
+
+
+def test_a_split_puts_the_flight_software_on_the_upper_cpus_and_the_rest_on_the_others() -> None:
+    args = launcher.build_parser().parse_args(["--view"])
+    specs = launcher.plan_services(args, Path("r"), Path("c"), "tls/127.0.0.1:7999")
+    two = {spec.service: spec.cpus for spec in launcher.place(specs, launcher.SPLIT, (0, 1))}
+    assert two == {"router": (0,), "camera_sim": (0,), "detector": (1,), "navigator": (1,), "monitor": (0,),
+                   "view": (0,)}
+    five = {spec.service: spec.cpus for spec in launcher.place(specs, launcher.SPLIT, (0, 2, 3, 5, 7))}
+    assert five["detector"] == five["navigator"] == (5, 7)
+    assert five["camera_sim"] == five["monitor"] == five["router"] == (0, 2, 3)
+    assert all(spec.cpus is None for spec in launcher.place(specs, launcher.SHARED, (0, 1)))
+    with pytest.raises(ValueError, match="at least 2 CPUs"):
+        launcher.place(specs, launcher.SPLIT, (0,))
+    assert launcher.describe_placement(launcher.place(specs, launcher.SPLIT, (0, 1))) == \
+        "detector, navigator on CPU 1; router, camera_sim, monitor, view on CPU 0"
+
+
+def test_launch_json_says_where_each_service_runs(tmp_path: Path) -> None:
+    args = launcher.build_parser().parse_args([])
+    specs = launcher.place(launcher.plan_services(args, tmp_path), launcher.SPLIT, (0, 1))
+    launcher.write_launch_file(tmp_path, [], specs)
+    services = json.loads((tmp_path / "launch.json").read_text())["services"]
+    assert {name: entry["cpus"] for name, entry in services.items()} == {
+        "router": [0], "camera_sim": [0], "detector": [1], "navigator": [1], "monitor": [0]}
+
+
+def test_a_started_service_runs_on_its_cpus_only() -> None:
+    cpu = max(os.sched_getaffinity(0))
+    probe = subprocess.run([sys.executable, "-c", "import os; print(sorted(os.sched_getaffinity(0)))"],
+                           preexec_fn=launcher._child_setup((cpu,)), capture_output=True, text=True, timeout=30)
+    assert probe.stdout.strip() == f"[{cpu}]", probe.stderr
+
+
+def test_up_split_placement_on_one_cpu_is_one_line_and_exit_2() -> None:
+    cpu = min(os.sched_getaffinity(0))
+    result = subprocess.run([sys.executable, "-m", "services.cli", "up", "--placement", "split"],
+                            preexec_fn=lambda: os.sched_setaffinity(0, {cpu}), capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.strip() == "mavline up: error: --placement split: needs at least 2 CPUs, this process may use 1"

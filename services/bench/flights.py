@@ -269,7 +269,7 @@ TINY_ENV = {"MAVLINE_CAMERA_SIM_RENDERER": "tiny"}
 def run_closed_loop(runs_dir: Path, world: str, realtime: bool, lockstep_timeout_s: float | None,
                     busy: int = 0, render_process_too: bool = True, peer: Any = None) -> dict[str, Any]:
     """The ``closed_loop`` section: a whole flight in real time (if asked; beside ``busy`` spinning processes too,
-    if any), then lockstep (cut short by the monitor's land request after ``lockstep_timeout_s`` wall seconds, if
+    if any, as shipped and then with ``--placement shared``), then lockstep (cut short by the monitor's land request after ``lockstep_timeout_s`` wall seconds, if
     given), the serial loop and, if asked, the render process; ``peer()`` (if given) runs the peer simulator before
     and after the serial lockstep flight, and the section records the ratio."""
     section: dict[str, Any] = {}
@@ -277,9 +277,14 @@ def run_closed_loop(runs_dir: Path, world: str, realtime: bool, lockstep_timeout
         args = ["--world", world, "--clock", "realtime"]
         section["realtime"] = _flight_summary(fly(args, runs_dir, "realtime"), args)
         if busy:
+            # Right after the default (the flight software on CPUs of its own), the same beside the same busy
+            # processes with every process placed by the OS: what the split buys on a machine made slower.
+            shared_args = [*args, "--placement", "shared"]
             with busy_processes(busy):
                 summary = _flight_summary(fly(args, runs_dir, "realtime_busy"), args)
+                shared = _flight_summary(fly(shared_args, runs_dir, "realtime_busy_shared"), shared_args)
             section["realtime_busy"] = {**summary, "busy_processes": busy}
+            section["realtime_busy_shared"] = {**shared, "busy_processes": busy}
     else:
         section["realtime"] = {"skipped": "--quick: a whole real-time flight takes about two minutes"}
     args = ["--world", world, "--clock", "lockstep"]

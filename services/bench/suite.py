@@ -345,9 +345,11 @@ def format_table(results: dict[str, Any]) -> str:
                      f"{_f(rt.get('latency_frame_to_cmd_ms_p99'), 1)} ms; completed {_f(rt.get('completed'))}; "
                      f"CPU {_cores(rt['cpu'])}   load {_load(rt['load']['before'])[5:]} -> "
                      f"{_load(rt['load']['after'])[5:]}")
-    rb = cl.get("realtime_busy", {})
-    if rb:
-        lines.append(f"   real time beside {rb['busy_processes']} busy process(es): camera fps mean/min/max "
+    for key, placed in (("realtime_busy", ""), ("realtime_busy_shared", ", every process placed by the OS")):
+        rb = cl.get(key, {})
+        if not rb:
+            continue
+        lines.append(f"   real time beside {rb['busy_processes']} busy process(es){placed}: camera fps mean/min/max "
                      f"{_f(rb.get('camera_fps_mean'), 1)}/{_f(rb.get('camera_fps_min'), 0)}/"
                      f"{_f(rb.get('camera_fps_max'), 0)}; frame -> command median "
                      f"{_f(rb.get('latency_frame_to_cmd_ms_median'), 1)} ms, p99 "
