@@ -391,7 +391,10 @@ def _child_setup(cpus: tuple[int, ...] | None) -> Callable[[], None]:
     def setup() -> None:
         _die_with_parent()
         if cpus is not None:
-            os.sched_setaffinity(0, cpus)
+            try:
+                os.sched_setaffinity(0, cpus)
+            except OSError:  # a CPU gone offline since the plan: run anywhere rather than not at all
+                pass
     return setup
 
 

@@ -186,3 +186,10 @@ def test_up_split_placement_on_one_cpu_is_one_line_and_exit_2() -> None:
                             timeout=60)
     assert result.returncode == 2, result.stderr
     assert result.stderr.strip() == "mavline up: error: --placement split: needs at least 2 CPUs, this process may use 1"
+
+
+def test_a_service_whose_cpus_are_gone_still_starts() -> None:
+    missing = max(os.sched_getaffinity(0)) + 4096  # no such CPU: sched_setaffinity refuses it
+    probe = subprocess.run([sys.executable, "-c", "print('started')"], preexec_fn=launcher._child_setup((missing,)),
+                           capture_output=True, text=True, timeout=30)
+    assert probe.returncode == 0 and probe.stdout.strip() == "started", probe.stderr
