@@ -321,7 +321,7 @@ def place(specs: Sequence[ServiceSpec], placement: str, cpus: Sequence[int]) -> 
 
 
 def describe_placement(specs: Sequence[ServiceSpec]) -> str:
-    """"detector, navigator on CPU 1; router, camera_sim, monitor on CPU 0" (or "any CPU" when not placed)."""
+    """"detector, navigator on CPU 1; router, camera_sim, monitor on CPU 0" (the log line of a split)."""
     groups: dict[tuple[int, ...], list[str]] = {}
     for spec in specs:
         if spec.cpus is not None:

@@ -269,9 +269,10 @@ TINY_ENV = {"MAVLINE_CAMERA_SIM_RENDERER": "tiny"}
 def run_closed_loop(runs_dir: Path, world: str, realtime: bool, lockstep_timeout_s: float | None,
                     busy: int = 0, render_process_too: bool = True, peer: Any = None) -> dict[str, Any]:
     """The ``closed_loop`` section: a whole flight in real time (if asked; beside ``busy`` spinning processes too,
-    if any, as shipped and then with ``--placement shared``), then lockstep (cut short by the monitor's land request after ``lockstep_timeout_s`` wall seconds, if
-    given), the serial loop and, if asked, the render process; ``peer()`` (if given) runs the peer simulator before
-    and after the serial lockstep flight, and the section records the ratio."""
+    if any, as shipped and then with ``--placement shared``), then lockstep (cut short by the monitor's land request
+    after ``lockstep_timeout_s`` wall seconds, if given), the serial loop and, if asked, the render process;
+    ``peer()`` (if given) runs the peer simulator before and after the serial lockstep flight, and the section
+    records the ratio."""
     section: dict[str, Any] = {}
     if realtime:
         args = ["--world", world, "--clock", "realtime"]
