@@ -185,7 +185,8 @@ def test_up_split_placement_on_one_cpu_is_one_line_and_exit_2() -> None:
                             preexec_fn=lambda: os.sched_setaffinity(0, {cpu}), capture_output=True, text=True,
                             timeout=60)
     assert result.returncode == 2, result.stderr
-    assert result.stderr.strip() == "mavline up: error: --placement split: needs at least 2 CPUs, this process may use 1"
+    assert result.stderr.strip() == \
+        "mavline up: error: --placement split: needs at least 2 CPUs, this process may use 1"
 
 
 def test_a_service_whose_cpus_are_gone_still_starts() -> None:
