@@ -1506,11 +1506,11 @@ def _wedge(view: BirdsEye, points: np.ndarray, tip: np.ndarray, half_width: floa
     if not probe.any():
         return None
     radius = _radius_along(view, points)
+    if not _wide_enough_for_a_fold(float(radius[probe].max()), half_width, tip, cues):
+        return None
     reference = cues.reference_m(half_width)
     excess = radius - reference
     widest = float(excess[probe].max())
-    if widest < _fold_excess_m(reference, tip, cues.vertices):
-        return None
     near_tip = to_tip <= 0.04
     if near_tip.any() and float(excess[near_tip].min()) > 0.5 * widest:
         return None  # wide up to its end: a blob, not two legs meeting at a vertex
