@@ -314,10 +314,15 @@ def place(specs: Sequence[ServiceSpec], placement: str, cpus: Sequence[int]) -> 
     they are). A split needs at least 2 CPUs (ValueError)."""
     if placement == SHARED:
         return list(specs)
-    if len(cpus) < 2:
-        raise ValueError(f"--placement {SPLIT}: needs at least 2 CPUs, this process may use {len(cpus)}")
+    if (problem := split_problem(cpus)) is not None:
+        raise ValueError(problem)
     world, vehicle = tuple(cpus[:len(cpus) - len(cpus) // 2]), tuple(cpus[len(cpus) - len(cpus) // 2:])
     return [dataclasses.replace(spec, cpus=vehicle if spec.service in FLIGHT_SOFTWARE else world) for spec in specs]
+
+
+def split_problem(cpus: Sequence[int]) -> str | None:
+    """Why ``cpus`` cannot be split (fewer than 2), or None."""
+    return None if len(cpus) >= 2 else f"--placement {SPLIT}: needs at least 2 CPUs, this process may use {len(cpus)}"
 
 
 def describe_placement(specs: Sequence[ServiceSpec]) -> str:
@@ -600,10 +605,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             problems.append(str(exc))
         tls_listen = tls_listen or free_tls_endpoint()
     placement, cpus = placement_of(args), usable_cpus()
-    if placement == SPLIT and len(cpus) < 2:
+    if placement == SPLIT and (problem := split_problem(cpus)) is not None:
         if args.placement == SPLIT:
-            problems.append(f"--placement {SPLIT}: needs at least 2 CPUs, this process may use {len(cpus)}")
-        placement = SHARED
+            problems.append(problem)
+        placement = SHARED  # the default: one CPU has nothing to split
     if problems:
         print(f"mavline up: error: {problems[0]}", file=sys.stderr)
         return EXIT_CONFIG
