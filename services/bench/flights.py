@@ -170,6 +170,7 @@ class FlightResult:
     load_before: list[float]
     load_after: list[float]
     log_tail: list[str]
+    run_dir: Path | None = None  # the run folder the monitor wrote (None: it wrote none)
 
 
 def fly(up_args: list[str], runs_dir: Path, name: str, env: dict[str, str] | None = None) -> FlightResult:
@@ -200,7 +201,8 @@ def fly(up_args: list[str], runs_dir: Path, name: str, env: dict[str, str] | Non
         span = flying_span(folders[0], metrics)
         cpu_figures["while_flying"] = None if span is None else cpu.window(*span)
     tail = log_file.read_text(errors="replace").splitlines()[-5:]
-    return FlightResult(exit_code, metrics, cpu_figures, wall_s, load_before, load_average(), tail)
+    return FlightResult(exit_code, metrics, cpu_figures, wall_s, load_before, load_average(), tail,
+                        folders[0] if folders else None)
 
 
 def flying_span(run_dir: Path, metrics: dict[str, Any]) -> tuple[float, float] | None:
@@ -248,6 +250,57 @@ def _flight_summary(result: FlightResult, up_args: list[str], env: dict[str, str
     }
 
 
+LATE_MS = 20.0  # the issue's real-time target for frame -> command: the pooled figures count frames later than this
+
+
+def frame_latencies_ms(run_dir: Path | None) -> list[float]:
+    """Frame -> command latency (ms) of every frame the monitor saw answered, from the run folder's line.csv (the
+    figures its metrics.json summarises); empty without a readable one."""
+    from services.monitor.run_data import RunDataError, read_table
+
+    if run_dir is None:
+        return []
+    try:
+        column = read_table(run_dir / "line.csv", ("cmd_latency_ms",))["cmd_latency_ms"]
+    except RunDataError:
+        return []
+    return [float(value) for value in column if value == value]  # NaN: a frame without an answer
+
+
+def pooled_summary(flights: list[FlightResult], up_args: list[str]) -> dict[str, Any]:
+    """One summary of several flights of the same command, with the keys of one flight's: the camera figures of the
+    worst flight (lowest mean, lowest min, highest max), completed only if every flight did, the first failing exit
+    code, and the frame -> command median and p99 over every frame of every flight (for one flight, its monitor's
+    own figures). ``frames_over_ms`` is the share of the pooled frames later than LATE_MS; ``flights`` keeps each
+    flight's summary (the only place for figures that do not pool, such as the frame -> line latency)."""
+    from services.monitor.stats import summarize
+
+    summaries = [_flight_summary(flight, up_args) for flight in flights]
+    latencies = [value for flight in flights for value in frame_latencies_ms(flight.run_dir)]
+    pooled = summarize(latencies)
+
+    def across(key: str, pick: Any) -> Any:
+        values = [summary.get(key) for summary in summaries]
+        return None if any(value is None for value in values) else pick(values)
+
+    first = summaries[0] if len(summaries) == 1 else {"command": summaries[0]["command"]}
+    return {
+        **first,
+        "exit_code": next((summary["exit_code"] for summary in summaries if summary["exit_code"]), 0),
+        "completed": all(summary.get("completed") is True for summary in summaries),
+        "camera_fps_mean": across("camera_fps_mean", min),
+        "camera_fps_min": across("camera_fps_min", min),
+        "camera_fps_max": across("camera_fps_max", max),
+        "latency_frame_to_cmd_ms_median": pooled.median,
+        "latency_frame_to_cmd_ms_p99": pooled.p99,
+        "frames_pooled": pooled.count,
+        "frames_over_ms": {"limit_ms": LATE_MS, "pct": 100.0 * sum(value > LATE_MS for value in latencies)
+                           / len(latencies) if latencies else None},
+        "load": {"before": summaries[0]["load"]["before"], "after": summaries[-1]["load"]["after"]},
+        "flights": summaries,
+    }
+
+
 @contextlib.contextmanager
 def busy_processes(count: int) -> Iterator[list[int]]:
     """``count`` processes that each keep one core busy (a spinning Python loop) while the block runs: the machine
@@ -267,10 +320,12 @@ TINY_ENV = {"MAVLINE_CAMERA_SIM_RENDERER": "tiny"}
 
 
 def run_closed_loop(runs_dir: Path, world: str, realtime: bool, lockstep_timeout_s: float | None,
-                    busy: int = 0, render_process_too: bool = True, peer: Any = None) -> dict[str, Any]:
+                    busy: int = 0, render_process_too: bool = True, peer: Any = None,
+                    busy_flights: int = 1) -> dict[str, Any]:
     """The ``closed_loop`` section: a whole flight in real time (if asked; beside ``busy`` spinning processes too,
-    if any, as shipped and then with ``--placement shared``), then lockstep (cut short by the monitor's land request
-    after ``lockstep_timeout_s`` wall seconds, if given), the serial loop and, if asked, the render process;
+    if any, as shipped and then with ``--placement shared``, ``busy_flights`` times each, alternated, each kind
+    pooled by :func:`pooled_summary`), then lockstep (cut short by the monitor's land request after
+    ``lockstep_timeout_s`` wall seconds, if given), the serial loop and, if asked, the render process;
     ``peer()`` (if given) runs the peer simulator before and after the serial lockstep flight, and the section
     records the ratio."""
     section: dict[str, Any] = {}
@@ -279,13 +334,18 @@ def run_closed_loop(runs_dir: Path, world: str, realtime: bool, lockstep_timeout
         section["realtime"] = _flight_summary(fly(args, runs_dir, "realtime"), args)
         if busy:
             # Right after the default (the flight software on CPUs of its own), the same beside the same busy
-            # processes with every process placed by the OS: what the split buys on a machine made slower.
+            # processes with every process placed by the OS: what the split buys on a machine made slower. One
+            # flight's p99 spreads by a few ms, so ``busy_flights`` pairs alternate and their frames are pooled.
             shared_args = [*args, "--placement", "shared"]
+            split_flights: list[FlightResult] = []
+            shared_flights: list[FlightResult] = []
             with busy_processes(busy):
-                summary = _flight_summary(fly(args, runs_dir, "realtime_busy"), args)
-                shared = _flight_summary(fly(shared_args, runs_dir, "realtime_busy_shared"), shared_args)
-            section["realtime_busy"] = {**summary, "busy_processes": busy}
-            section["realtime_busy_shared"] = {**shared, "busy_processes": busy}
+                for round_number in range(1, busy_flights + 1):
+                    suffix = "" if round_number == 1 else f"-{round_number}"
+                    split_flights.append(fly(args, runs_dir, f"realtime_busy{suffix}"))
+                    shared_flights.append(fly(shared_args, runs_dir, f"realtime_busy_shared{suffix}"))
+            section["realtime_busy"] = {**pooled_summary(split_flights, args), "busy_processes": busy}
+            section["realtime_busy_shared"] = {**pooled_summary(shared_flights, shared_args), "busy_processes": busy}
     else:
         section["realtime"] = {"skipped": "--quick: a whole real-time flight takes about two minutes"}
     args = ["--world", world, "--clock", "lockstep"]

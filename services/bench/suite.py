@@ -20,7 +20,9 @@ Sections (every one is in the JSON; a section that did not run holds ``{"skipped
     targets       where each figure stands against the issue's targets (the run never fails on them)
 
 ``--only PART[,PART]`` (micro, transport, equivalence, closed_loop, fleet, security) runs some parts only, to take
-noisy figures again. ``--busy N`` also flies real time beside N busy processes (the machine made slower);
+noisy figures again. ``--busy N`` also flies real time beside N busy processes (the machine made slower), as shipped
+and then with every process placed by the OS; ``--busy-flights K`` flies that pair K times, alternated, and pools
+their frames (the p99 of one flight spreads by a few ms);
 ``--peer-python PY`` names the Python that has PyFlyt (default: MAVLINE_BENCH_PEER_PYTHON, the project's .venv-peer
 made by ``./dev.sh peer``, or this one if it has PyFlyt; without any, the peer is skipped with one line).
 ``--quick`` (about a minute) shortens the micro-benchmarks, flies lockstep for 15 wall seconds only and skips the
@@ -71,6 +73,7 @@ class BenchPlan:
     equivalence_poses_per_world: int = 50  # 0: skip the renderer equivalence
     render_process_too: bool = True  # lockstep also with the render process on
     busy: int = 0  # real time also beside this many busy processes
+    busy_flights: int = 1  # alternated pairs (split, shared) of busy flights, their frames pooled
     peer_python: str | None = None  # the Python that has PyFlyt (None: none found, the peer is skipped)
     peer_sim_s: float = 20.0  # sim seconds of each peer run
     security_pairs: int = 0  # pairs of alternated flights with and without TLS (a full `mavline bench`: SECURITY_PAIRS)
@@ -128,7 +131,7 @@ def run_suite(plan: BenchPlan, progress: Any = print) -> dict[str, Any]:
                 peer = None if plan.peer_python is None else peer_runner(plan.peer_python, plan.peer_sim_s)
                 results["closed_loop"] = run_closed_loop(runs_dir, plan.world, plan.realtime_flight,
                                                          plan.lockstep_timeout_s, plan.busy, plan.render_process_too,
-                                                         peer)
+                                                         peer, plan.busy_flights)
                 if peer is None:
                     results["closed_loop"]["peer"] = {"skipped": "PyFlyt is not installed (./dev.sh peer, or "
                                                                  "--peer-python PYTHON)"}
@@ -349,12 +352,20 @@ def format_table(results: dict[str, Any]) -> str:
         rb = cl.get(key, {})
         if not rb:
             continue
-        lines.append(f"   real time beside {rb['busy_processes']} busy process(es){placed}: camera fps mean/min/max "
+        flights = rb.get("flights", [])
+        several = len(flights) > 1
+        lines.append(f"   real time beside {rb['busy_processes']} busy process(es){placed}"
+                     f"{f', {len(flights)} flights pooled' if several else ''}: camera fps mean/min/max "
                      f"{_f(rb.get('camera_fps_mean'), 1)}/{_f(rb.get('camera_fps_min'), 0)}/"
-                     f"{_f(rb.get('camera_fps_max'), 0)}; frame -> command median "
-                     f"{_f(rb.get('latency_frame_to_cmd_ms_median'), 1)} ms, p99 "
+                     f"{_f(rb.get('camera_fps_max'), 0)}{' (the worst flight)' if several else ''}; frame -> command "
+                     f"median {_f(rb.get('latency_frame_to_cmd_ms_median'), 1)} ms, p99 "
                      f"{_f(rb.get('latency_frame_to_cmd_ms_p99'), 1)} ms; completed {_f(rb.get('completed'))}   "
                      f"load {_load(rb['load']['before'])[5:]} -> {_load(rb['load']['after'])[5:]}")
+        if several:
+            late = rb.get("frames_over_ms", {})
+            each = ", ".join(_f(flight.get("latency_frame_to_cmd_ms_p99"), 1) for flight in flights)
+            lines.append(f"      p99 of each flight: {each} ms; {_f(late.get('pct'), 1)} % of "
+                         f"{rb.get('frames_pooled')} frames over {_f(late.get('limit_ms'), 0)} ms")
     for key, name in (("lockstep", "lockstep"), ("lockstep_render_process", "lockstep, render process")):
         ls = cl.get(key, {})
         if ls:
@@ -426,6 +437,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "machine is quieter")
     parser.add_argument("--busy", type=int, default=0, metavar="N",
                         help="also fly real time beside N busy processes (one per core: the machine made twice as slow)")
+    parser.add_argument("--busy-flights", type=int, default=1, metavar="K",
+                        help="with --busy: fly the busy pair (as shipped, then every process placed by the OS) K "
+                             "times, alternated, and pool their frames (one flight's p99 spreads by a few ms)")
     parser.add_argument("--peer-python", metavar="PYTHON",
                         help="the Python that has PyFlyt for the peer (default: MAVLINE_BENCH_PEER_PYTHON, .venv-peer "
                              "made by ./dev.sh peer, or this Python if it has PyFlyt)")
@@ -444,9 +458,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.busy < 0:
         print(f"mavline bench: error: --busy {args.busy}: must be >= 0", file=sys.stderr)
         return 2
+    if args.busy_flights < 1 or (args.busy_flights > 1 and not args.busy):
+        problem = "must be >= 1" if args.busy_flights < 1 else "needs --busy N (the flights it repeats)"
+        print(f"mavline bench: error: --busy-flights {args.busy_flights}: {problem}", file=sys.stderr)
+        return 2
     from services.bench.flights import find_peer_python
 
-    overrides: dict[str, Any] = {"world": args.world, "busy": args.busy,
+    overrides: dict[str, Any] = {"world": args.world, "busy": args.busy, "busy_flights": args.busy_flights,
                                  "peer_python": find_peer_python(args.peer_python),
                                  "runs_dir": Path(args.runs_dir) if args.runs_dir else None}
     if args.only:
