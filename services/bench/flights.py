@@ -250,9 +250,6 @@ def _flight_summary(result: FlightResult, up_args: list[str], env: dict[str, str
     }
 
 
-LATE_MS = 20.0  # the issue's real-time target for frame -> command: the pooled figures count frames later than this
-
-
 def frame_latencies_ms(run_dir: Path | None) -> list[float]:
     """Frame -> command latency (ms) of every frame the monitor saw answered, from the run folder's line.csv (the
     figures its metrics.json summarises); empty without a readable one."""
@@ -271,13 +268,16 @@ def pooled_summary(flights: list[FlightResult], up_args: list[str]) -> dict[str,
     """One summary of several flights of the same command, with the keys of one flight's: the camera figures of the
     worst flight (lowest mean, lowest min, highest max), completed only if every flight did, the first failing exit
     code, and the frame -> command median and p99 over every frame of every flight (for one flight, its monitor's
-    own figures). ``frames_over_ms`` is the share of the pooled frames later than LATE_MS; ``flights`` keeps each
-    flight's summary (the only place for figures that do not pool, such as the frame -> line latency)."""
+    own figures). ``frames_over_ms`` is the share of the pooled frames later than the real-time target's
+    REALTIME_P99_MS; ``flights`` keeps each flight's summary (the only place for figures that do not pool, such as the
+    frame -> line latency)."""
+    from services.bench.suite import REALTIME_P99_MS
     from services.monitor.stats import summarize
 
     summaries = [_flight_summary(flight, up_args) for flight in flights]
     latencies = [value for flight in flights for value in frame_latencies_ms(flight.run_dir)]
     pooled = summarize(latencies)
+    late = sum(value > REALTIME_P99_MS for value in latencies)
 
     def across(key: str, pick: Any) -> Any:
         values = [summary.get(key) for summary in summaries]
@@ -294,8 +294,7 @@ def pooled_summary(flights: list[FlightResult], up_args: list[str]) -> dict[str,
         "latency_frame_to_cmd_ms_median": pooled.median,
         "latency_frame_to_cmd_ms_p99": pooled.p99,
         "frames_pooled": pooled.count,
-        "frames_over_ms": {"limit_ms": LATE_MS, "pct": 100.0 * sum(value > LATE_MS for value in latencies)
-                           / len(latencies) if latencies else None},
+        "frames_over_ms": {"limit_ms": REALTIME_P99_MS, "pct": 100.0 * late / len(latencies) if latencies else None},
         "load": {"before": summaries[0]["load"]["before"], "after": summaries[-1]["load"]["after"]},
         "flights": summaries,
     }

@@ -50,6 +50,7 @@ FORMAT = "mavline-bench/1"
 DEFAULT_SIZES = ((160, 120), (320, 240), (640, 480))
 SECURITY_PAIRS = 3
 PARTS = ("micro", "transport", "equivalence", "closed_loop", "fleet", "security")  # what --only may name
+REALTIME_P99_MS = 20.0  # the real-time target: frame -> command p99 under this (issue 12)
 
 
 @dataclass(frozen=True)
@@ -194,7 +195,8 @@ def realtime_targets(name: str, key: str, flight: dict[str, Any]) -> list[dict[s
                 f"closed_loop.{key}.camera_fps_mean"),
         _target(f"{name}: camera FPS min", fps_min, ">= 25", _ok(fps_min, lambda v: v >= 25.0),
                 f"closed_loop.{key}.camera_fps_min"),
-        _target(f"{name}: frame -> command p99", p99, "< 20 ms", _ok(p99, lambda v: v < 20.0),
+        _target(f"{name}: frame -> command p99", p99, f"< {REALTIME_P99_MS:g} ms",
+                _ok(p99, lambda v: v < REALTIME_P99_MS),
                 f"closed_loop.{key}.latency_frame_to_cmd_ms_p99"),
     ]
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.bench.flights import LATE_MS, FlightResult, frame_latencies_ms, pooled_summary
-from services.bench.suite import BenchPlan, format_table, main, run_suite
+from services.bench.flights import FlightResult, frame_latencies_ms, pooled_summary
+from services.bench.suite import REALTIME_P99_MS, BenchPlan, format_table, main, run_suite
 from services.monitor.record import LINE_COLUMNS
 
 UP_ARGS = ["--world", "env1", "--clock", "realtime"]
@@ -52,8 +52,8 @@ def test_several_flights_pool_every_frame_and_keep_the_worst_camera(tmp_path: Pa
     assert pooled["latency_frame_to_cmd_ms_median"] == pytest.approx(np.median(everything))
     # Neither flight's own p99 is the pooled one: that is the point of pooling.
     assert pooled["latency_frame_to_cmd_ms_p99"] not in [f["latency_frame_to_cmd_ms_p99"] for f in pooled["flights"]]
-    late = 100.0 * sum(value > LATE_MS for value in everything) / 900
-    assert pooled["frames_over_ms"] == {"limit_ms": LATE_MS, "pct": pytest.approx(late)}
+    late = 100.0 * sum(value > REALTIME_P99_MS for value in everything) / 900
+    assert pooled["frames_over_ms"] == {"limit_ms": REALTIME_P99_MS, "pct": pytest.approx(late)}
     assert (pooled["camera_fps_mean"], pooled["camera_fps_min"]) == (29.6, 27.0)
     assert pooled["completed"] is True and pooled["exit_code"] == 0
     assert "latency_frame_to_line_ms_p99" not in pooled  # it does not pool: each flight keeps its own
