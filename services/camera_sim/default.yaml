@@ -23,6 +23,7 @@ drag_n_per_mps: 0.25        # linear drag: IRIS rotor drag 8.06e-5 x ~790 rad/s 
 crash_speed_mps: 1.0        # touching the floor faster than this is a crash, not a landing
 lockstep_timeout_s: 1.0     # lockstep: wall time to wait for a frame's cmd_vel before going on with the last one
 failsafe_s: 0.5             # realtime: no cmd_vel for this long (wall) while following -> hover; lockstep hovers at the first timed-out frame
+realtime_settle_s: 0.003     # realtime: wall time after publishing a frame (its delivery) before computing the next
 max_flight_s: null          # sim seconds after which it lands by itself; null = no limit
 wait_for_services_s: 10.0   # wall time to wait for the detector and navigator before taking off anyway
 end_state_hz: 2.0           # state rate after the flight is over (landed or crashed)

@@ -50,6 +50,8 @@ class SimSettings:
     lockstep_timeout_s: float = field(default=1.0, metadata={"help": "lockstep: wall time to wait for a frame's cmd"})
     failsafe_s: float = field(default=0.5, metadata={
         "help": "realtime: no cmd_vel for this long (wall s) while following -> hover"})
+    realtime_settle_s: float = field(default=0.003, metadata={
+        "help": "realtime: wall s from publishing a frame to computing the next (commands are taken meanwhile)"})
     max_flight_s: float | None = field(default=None, metadata={"help": "sim time after which it lands; none = no limit"})
     wait_for_services_s: float = field(default=10.0, metadata={"help": "wall time to wait for detector and navigator"})
     end_state_hz: float = field(default=2.0, metadata={"help": "state rate once the flight is over (landed/crashed)"})
@@ -98,5 +100,8 @@ class SimSettings:
         for name in ("drag_n_per_mps", "wait_for_services_s", "image_noise_std"):
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name} {getattr(self, name)}: must be >= 0")
+        if not 0.0 <= self.realtime_settle_s < 1.0 / self.camera_hz:
+            raise ValueError(f"realtime_settle_s {self.realtime_settle_s}: must be in [0, one frame period "
+                             f"({1.0 / self.camera_hz:g} s))")
         if self.max_flight_s is not None and self.max_flight_s <= 0.0:
             raise ValueError(f"max_flight_s {self.max_flight_s}: must be > 0 (or none)")

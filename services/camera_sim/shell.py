@@ -18,9 +18,10 @@ Publishes:
         every 1 / ``end_state_hz`` s of wall time until stopped, so late listeners see how it ended.
 
 Clocks (``clock``):
-    realtime: paced to the wall clock. A frame is computed as soon as the previous one is out and published when the
-        wall clock reaches its stamp; commands that arrive meanwhile act from that frame on. Failsafe: no cmd_vel for
-        ``failsafe_s`` of wall time while following -> HOVER (logged once), back to FOLLOW when commands return.
+    realtime: paced to the wall clock. A frame is computed ``realtime_settle_s`` after the previous one is out (time
+        for that one's delivery) and published when the wall clock reaches its stamp; commands that arrive before
+        its computation act from that frame on. Failsafe: no cmd_vel for ``failsafe_s`` of wall time while
+        following -> HOVER (logged once), back to FOLLOW when commands return.
     lockstep: after publishing frame N, compute frame N+1 (physics with the last command, render) while the others
         work on N, then wait for the cmd_vel with frame_seq N, up to ``lockstep_timeout_s``, before publishing N+1;
         on timeout count a late frame (logged at most once a second) and, while following, HOVER (failsafe) until
@@ -30,8 +31,9 @@ Clocks (``clock``):
 Config keys (services/camera_sim/settings.py, defaults in default.yaml; env MAVLINE_CAMERA_SIM_<KEY>, CLI --key):
 world, clock, physics_hz, camera_hz, width, height, hfov_deg, pitch_deg, camera_drop_m, altitude_m, min_altitude_m,
 max_altitude_m, takeoff_speed_mps, landing_speed_mps, follow_tolerance_m, max_tilt_deg, max_speed_mps,
-max_climb_mps, max_yaw_rate_rps, drag_n_per_mps, crash_speed_mps, lockstep_timeout_s, failsafe_s, max_flight_s,
-wait_for_services_s, end_state_hz, image_noise_std, seed, renderer, render_process; plus the connection flags of common/config.py.
+max_climb_mps, max_yaw_rate_rps, drag_n_per_mps, crash_speed_mps, lockstep_timeout_s, failsafe_s, realtime_settle_s,
+max_flight_s, wait_for_services_s, end_state_hz, image_noise_std, seed, renderer, render_process; plus the connection
+flags of common/config.py.
 See docs/camera_sim.md.
 """
 
@@ -269,6 +271,11 @@ class SimShell:
                     behind_logged_s = time.monotonic()
             self.drain_until(publish_at)  # in the past when late: then it only takes what is waiting
             self.publish(frame)
+            if s.realtime_settle_s:
+                # The frame still has to go through the router to the detector, on the CPUs this process shares:
+                # the next frame's physics and render can wait that long (measured beside busy processes: frame ->
+                # command p99 29.4 against 34.8 ms over six alternated pairs).
+                self.drain_until(time.monotonic() + s.realtime_settle_s)
             if (sim.phase == FlightPhase.FOLLOW
                     and time.monotonic() - self.last_command_wall_s > s.failsafe_s):
                 self._set_failsafe(True, f"no cmd_vel for {s.failsafe_s:g} s")

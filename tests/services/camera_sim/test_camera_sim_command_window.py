@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 
 import pytest
@@ -106,3 +107,29 @@ def test_a_partner_going_away_is_a_hover_held_until_it_is_back(following) -> Non
     shell.handle(Received("alive", topics.alive_key("mav0", "navigator"), b"+", 0))
     shell.handle(command(0, 93))  # the restarted navigator counts from 0 again
     assert shell.sim.phase == FlightPhase.FOLLOW and shell.last_command.frame_seq == 93
+
+
+def test_realtime_waits_its_settle_after_each_frame_it_publishes(following, monkeypatch) -> None:
+    shell, node = following
+    waits: list[tuple[str, float]] = []
+    monkeypatch.setattr(shell, "drain_until", lambda deadline_s: waits.append(("drain", deadline_s - time.monotonic())))
+
+    def publish(frame: object) -> None:
+        waits.append(("publish", 0.0))
+        if sum(kind == "publish" for kind, _ in waits) == 3:
+            node.running = False
+
+    monkeypatch.setattr(shell, "publish", publish)
+    shell._wall_start_s, shell._sim_start_s = time.monotonic(), shell.sim.time_s
+    shell.run_realtime()
+    settle = shell.settings.realtime_settle_s
+    assert settle > 0.0
+    after = [waits[i + 1] for i, (kind, _) in enumerate(waits) if kind == "publish"]
+    assert len(after) == 3
+    assert all(kind == "drain" and settle - 0.002 <= wait <= settle for kind, wait in after), waits
+
+
+@pytest.mark.parametrize("settle_s", [-0.001, 1.0 / 30.0])
+def test_the_settle_must_fit_in_a_frame(settle_s: float) -> None:
+    with pytest.raises(ValueError, match="realtime_settle_s"):
+        SimSettings(realtime_settle_s=settle_s).check_ranges()
