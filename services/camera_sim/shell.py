@@ -273,8 +273,8 @@ class SimShell:
             self.publish(frame)
             if s.realtime_settle_s:
                 # The frame still has to go through the router to the detector, on the CPUs this process shares:
-                # the next frame's physics and render can wait that long (measured beside busy processes: frame ->
-                # command p99 29.4 against 34.8 ms over six alternated pairs).
+                # the next frame's physics and render can wait that long (beside busy processes: frame -> command
+                # p99 29.1 against 35.7 ms over eight alternated pairs, BENCHMARKS.md).
                 self.drain_until(time.monotonic() + s.realtime_settle_s)
             if (sim.phase == FlightPhase.FOLLOW
                     and time.monotonic() - self.last_command_wall_s > s.failsafe_s):
