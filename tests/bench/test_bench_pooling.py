@@ -2,39 +2,20 @@
 
 from __future__ import annotations
 
-import csv
-import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from services.bench.flights import FlightResult, frame_latencies_ms, pooled_summary
+from services.bench.flights import frame_latencies_ms, pooled_summary
 from services.bench.suite import REALTIME_P99_MS, BenchPlan, format_table, main, run_suite
-from services.monitor.record import LINE_COLUMNS
+from support.bench_flights import synthetic_flight
 
 UP_ARGS = ["--world", "env1", "--clock", "realtime"]
 
 
-def _flight(folder: Path, latencies: list[float | None], fps_mean: float, fps_min: float, completed: bool = True,
-            exit_code: int = 0) -> FlightResult:
-    """A flight as the bench reads it back: a run folder whose line.csv has the monitor's columns."""
-    folder.mkdir(parents=True)
-    with (folder / "line.csv").open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(LINE_COLUMNS)
-        for seq, latency in enumerate(latencies):
-            row = {name: "" for name in LINE_COLUMNS} | {"frame_seq": seq, "cmd_latency_ms": latency or ""}
-            writer.writerow([row[name] for name in LINE_COLUMNS])
-    metrics = {"completed": completed, "camera_fps_mean": fps_mean, "camera_fps_min": fps_min,
-               "camera_fps_max": 30.0, "latency_frame_to_cmd_ms_p99": float(np.percentile(
-                   [v for v in latencies if v is not None], 99)), "latency_frame_to_line_ms_p99": 9.0}
-    (folder / "metrics.json").write_text(json.dumps(metrics))
-    return FlightResult(exit_code, metrics, {}, 60.0, [1.0, 1.0, 1.0], [2.0, 2.0, 2.0], [], folder)
-
-
 def test_latencies_come_from_line_csv_without_the_unanswered_frames(tmp_path: Path) -> None:
-    flight = _flight(tmp_path / "a", [5.0, None, 7.5], 30.0, 30.0)
+    flight = synthetic_flight(tmp_path / "a", [5.0, None, 7.5], 30.0, 30.0)
     assert frame_latencies_ms(flight.run_dir) == [5.0, 7.5]
     assert frame_latencies_ms(tmp_path / "missing") == []
     assert frame_latencies_ms(None) == []
@@ -44,7 +25,7 @@ def test_several_flights_pool_every_frame_and_keep_the_worst_camera(tmp_path: Pa
     rng = np.random.default_rng(3)
     first = list(rng.uniform(5.0, 19.0, 500))
     second = list(rng.uniform(8.0, 24.0, 400))
-    flights = [_flight(tmp_path / "a", first, 30.0, 29.0), _flight(tmp_path / "b", second, 29.6, 27.0)]
+    flights = [synthetic_flight(tmp_path / "a", first, 30.0, 29.0), synthetic_flight(tmp_path / "b", second, 29.6, 27.0)]
     pooled = pooled_summary(flights, UP_ARGS)
     everything = first + second
     assert pooled["frames_pooled"] == 900
@@ -62,22 +43,22 @@ def test_several_flights_pool_every_frame_and_keep_the_worst_camera(tmp_path: Pa
 
 
 def test_one_failed_flight_fails_the_pool(tmp_path: Path) -> None:
-    flights = [_flight(tmp_path / "a", [5.0, 6.0], 30.0, 30.0),
-               _flight(tmp_path / "b", [5.0, 6.0], 30.0, 30.0, completed=False, exit_code=1)]
+    flights = [synthetic_flight(tmp_path / "a", [5.0, 6.0], 30.0, 30.0),
+               synthetic_flight(tmp_path / "b", [5.0, 6.0], 30.0, 30.0, completed=False, exit_code=1)]
     pooled = pooled_summary(flights, UP_ARGS)
     assert pooled["completed"] is False and pooled["exit_code"] == 1
 
 
 def test_one_flight_keeps_its_own_summary(tmp_path: Path) -> None:
     latencies = [float(v) for v in range(1, 101)]
-    pooled = pooled_summary([_flight(tmp_path / "a", latencies, 30.0, 30.0)], UP_ARGS)
+    pooled = pooled_summary([synthetic_flight(tmp_path / "a", latencies, 30.0, 30.0)], UP_ARGS)
     assert pooled["latency_frame_to_cmd_ms_p99"] == pytest.approx(np.percentile(latencies, 99))
     assert pooled["latency_frame_to_line_ms_p99"] == 9.0 and len(pooled["flights"]) == 1
 
 
 def test_the_table_gives_each_flight_and_the_late_share(tmp_path: Path) -> None:
-    flights = [_flight(tmp_path / "a", [10.0] * 99 + [30.0], 30.0, 30.0),
-               _flight(tmp_path / "b", [12.0] * 100, 30.0, 30.0)]
+    flights = [synthetic_flight(tmp_path / "a", [10.0] * 99 + [30.0], 30.0, 30.0),
+               synthetic_flight(tmp_path / "b", [12.0] * 100, 30.0, 30.0)]
     busy = {**pooled_summary(flights, UP_ARGS), "busy_processes": 2}
     nothing = BenchPlan(micro=False, transport_frames=0, realtime_flight=False, lockstep_flight=False,
                         fleet_counts=(), equivalence_poses_per_world=0)
