@@ -136,3 +136,22 @@ def test_a_refused_up_command_stops_at_the_first_flight(tool: ModuleType, monkey
     assert tool.main(["a", "b", "--runs-dir", str(tmp_path), "--", "--x"]) == 2
     assert calls == ["a-1"]
     assert "unrecognized arguments: --x" in capsys.readouterr().err
+
+
+def test_ctrl_c_sums_up_the_flights_that_landed(tool: ModuleType, monkeypatch: pytest.MonkeyPatch,
+                                                capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    landed: list[str] = []
+
+    def fly_until_interrupted(up_args: list[str], runs_dir: Path, name: str,
+                              env: dict[str, str] | None = None) -> FlightResult:
+        if len(landed) == 2:
+            raise KeyboardInterrupt  # Ctrl-C during the third flight
+        landed.append(name)
+        return synthetic_flight(runs_dir / name, [12.0] * 100, 30.0, 30.0)
+
+    monkeypatch.setattr(tool, "fly", fly_until_interrupted)
+    assert tool.main(["a", "b", "--rounds", "2", "--runs-dir", str(tmp_path)]) == 130
+    out = capsys.readouterr().out
+    assert "stopped after 2 of 4 flights" in out
+    assert "p99 each 12.0 | pooled median 12.0 p99 12.0 ms over 100 frames" in out  # each arm's one flight
+    assert "b beat a in 0 of 1 rounds" in out

@@ -38,7 +38,7 @@ from services.bench.flights import (  # noqa: E402
     temporary_runs_dir,
 )
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 _NAME = re.compile(r"^[A-Za-z0-9_.-]{1,40}$")
 _VARIABLE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
@@ -159,27 +159,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     total = args.rounds * len(arms)
     print(f"{total} flights ({len(arms)} arms x {args.rounds} rounds) beside {args.busy} busy process(es); run "
           f"folders in {runs_dir}", flush=True)
-    with busy_processes(args.busy):
-        for round_number in range(1, args.rounds + 1):
-            for arm in round_order(arms, round_number):
-                result = fly(up_args, runs_dir, f"{arm.name}-{round_number}", arm.env)
-                flights[arm.name].append(result)
-                value = figure(result, args.clock)
-                shown = "no metrics" if value is None else (f"p99 {value:.1f} ms" if args.clock == "realtime"
-                                                            else f"{value:.2f} sim s per wall s")
-                done = sum(len(kept) for kept in flights.values())
-                print(f"[{done}/{total}] round {round_number} {arm.name}: {shown}, exit {result.exit_code}",
-                      flush=True)
-                if result.exit_code == EXIT_USAGE:  # mavline up refused its arguments: every flight would
-                    print("mavline up refused its arguments:\n  " + "\n  ".join(result.log_tail), file=sys.stderr)
-                    return EXIT_USAGE
+    interrupted = False
+    try:
+        with busy_processes(args.busy):
+            for round_number in range(1, args.rounds + 1):
+                for arm in round_order(arms, round_number):
+                    result = fly(up_args, runs_dir, f"{arm.name}-{round_number}", arm.env)
+                    flights[arm.name].append(result)
+                    value = figure(result, args.clock)
+                    shown = "no metrics" if value is None else (f"p99 {value:.1f} ms" if args.clock == "realtime"
+                                                                else f"{value:.2f} sim s per wall s")
+                    done = sum(len(kept) for kept in flights.values())
+                    print(f"[{done}/{total}] round {round_number} {arm.name}: {shown}, exit {result.exit_code}",
+                          flush=True)
+                    if result.exit_code == EXIT_USAGE:  # mavline up refused its arguments: so would every flight
+                        print("mavline up refused its arguments:\n  " + "\n  ".join(result.log_tail),
+                              file=sys.stderr)
+                        return EXIT_USAGE
+    except KeyboardInterrupt:  # Ctrl-C also stopped the flight under way: sum up the flights that landed
+        interrupted = True
+        print(f"\nstopped after {sum(len(kept) for kept in flights.values())} of {total} flights", flush=True)
     print()
     for arm in arms:
-        print(arm_line(arm, flights[arm.name], up_args, args.clock))
+        if flights[arm.name]:
+            print(arm_line(arm, flights[arm.name], up_args, args.clock))
     baseline = [figure(flight, args.clock) for flight in flights[arms[0].name]]
     for arm in arms[1:]:
         better, rounds = wins(baseline, [figure(flight, args.clock) for flight in flights[arm.name]], args.clock)
         print(f"{arm.name} beat {arms[0].name} in {better} of {rounds} rounds")
+    if interrupted:
+        return EXIT_INTERRUPTED
     failed = any(result.exit_code != 0 for kept in flights.values() for result in kept)
     return EXIT_FAILED if failed else EXIT_OK
 

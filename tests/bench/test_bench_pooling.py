@@ -25,7 +25,8 @@ def test_several_flights_pool_every_frame_and_keep_the_worst_camera(tmp_path: Pa
     rng = np.random.default_rng(3)
     first = list(rng.uniform(5.0, 19.0, 500))
     second = list(rng.uniform(8.0, 24.0, 400))
-    flights = [synthetic_flight(tmp_path / "a", first, 30.0, 29.0), synthetic_flight(tmp_path / "b", second, 29.6, 27.0)]
+    flights = [synthetic_flight(tmp_path / "a", first, 30.0, 29.0),
+               synthetic_flight(tmp_path / "b", second, 29.6, 27.0)]
     pooled = pooled_summary(flights, UP_ARGS)
     everything = first + second
     assert pooled["frames_pooled"] == 900
