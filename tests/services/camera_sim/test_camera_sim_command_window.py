@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
+from types import SimpleNamespace
 
 import pytest
 
@@ -13,6 +14,7 @@ from common.messages import VelocityCommand
 from common.node import InvalidCounter, Received
 from common.track import load_track
 from services.camera_sim.settings import SimSettings
+from services.camera_sim import shell as shell_module
 from services.camera_sim.shell import SimShell
 from services.camera_sim.sim import FlightPhase, Simulation
 
@@ -111,22 +113,30 @@ def test_a_partner_going_away_is_a_hover_held_until_it_is_back(following) -> Non
 
 def test_realtime_waits_its_settle_after_each_frame_it_publishes(following, monkeypatch) -> None:
     shell, node = following
+    # The shell's clock only moves when it drains its inbox (as a real drain takes until its deadline), so the wait
+    # after each publish is read exactly, however the machine is loaded.
+    now = [time.monotonic()]
+    monkeypatch.setattr(shell_module, "time", SimpleNamespace(monotonic=lambda: now[0]))
     waits: list[tuple[str, float]] = []
-    monkeypatch.setattr(shell, "drain_until", lambda deadline_s: waits.append(("drain", deadline_s - time.monotonic())))
+
+    def drain_until(deadline_s: float) -> None:
+        waits.append(("drain", deadline_s - now[0]))
+        now[0] = max(now[0], deadline_s)
 
     def publish(frame: object) -> None:
         waits.append(("publish", 0.0))
         if sum(kind == "publish" for kind, _ in waits) == 3:
             node.running = False
 
+    monkeypatch.setattr(shell, "drain_until", drain_until)
     monkeypatch.setattr(shell, "publish", publish)
-    shell._wall_start_s, shell._sim_start_s = time.monotonic(), shell.sim.time_s
+    shell._wall_start_s, shell._sim_start_s = now[0], shell.sim.time_s
     shell.run_realtime()
     settle = shell.settings.realtime_settle_s
     assert settle > 0.0
     after = [waits[i + 1] for i, (kind, _) in enumerate(waits) if kind == "publish"]
     assert len(after) == 3
-    assert all(kind == "drain" and settle - 0.002 <= wait <= settle for kind, wait in after), waits
+    assert all(kind == "drain" and wait == pytest.approx(settle) for kind, wait in after), waits
 
 
 @pytest.mark.parametrize("settle_s", [-0.001, 1.0 / 30.0])
