@@ -26,7 +26,6 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -37,6 +36,7 @@ from services.bench.flights import (  # noqa: E402
     pooled_summary,
     temporary_runs_dir,
 )
+from services.bench.suite import _f  # noqa: E402  (the bench table's number format: "-" for None)
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 _NAME = re.compile(r"^[A-Za-z0-9_.-]{1,40}$")
@@ -102,22 +102,17 @@ def wins(first: Sequence[float | None], other: Sequence[float | None], clock: st
 def arm_line(arm: Arm, flights: list[FlightResult], up_args: list[str], clock: str) -> str:
     """The arm's line of the final table."""
     figures = [figure(flight, clock) for flight in flights]
-    each = ", ".join("-" if value is None else f"{value:.1f}" if clock == "realtime" else f"{value:.2f}"
-                     for value in figures)
+    digits = 1 if clock == "realtime" else 2
+    each = ", ".join(_f(value, digits) for value in figures)
     if clock == "lockstep":
         known = [value for value in figures if value is not None]
-        mean = f"{statistics.fmean(known):.2f}" if known else "-"
-        return f"{arm.name:>12}  sim s per wall s {each}  (mean {mean})"
+        return f"{arm.name:>12}  sim s per wall s {each}  (mean {_f(statistics.fmean(known) if known else None)})"
     pooled = pooled_summary(flights, up_args)
-    median, p99 = pooled["latency_frame_to_cmd_ms_median"], pooled["latency_frame_to_cmd_ms_p99"]
-    late = pooled["frames_over_ms"]["pct"]
-
-    def number(value: Any, digits: int = 1) -> str:
-        return "-" if value is None else f"{value:.{digits}f}"
-
-    return (f"{arm.name:>12}  p99 each {each} | pooled median {number(median)} p99 {number(p99)} ms over "
-            f"{pooled['frames_pooled']} frames, {number(late)} % over {pooled['frames_over_ms']['limit_ms']:g} ms | "
-            f"camera worst mean {number(pooled['camera_fps_mean'])} min {number(pooled['camera_fps_min'], 0)} | "
+    late = pooled["frames_over_ms"]
+    return (f"{arm.name:>12}  p99 each {each} | pooled median {_f(pooled['latency_frame_to_cmd_ms_median'], 1)} p99 "
+            f"{_f(pooled['latency_frame_to_cmd_ms_p99'], 1)} ms over {pooled['frames_pooled']} frames, "
+            f"{_f(late['pct'], 1)} % over {late['limit_ms']:g} ms | camera worst mean "
+            f"{_f(pooled['camera_fps_mean'], 1)} min {_f(pooled['camera_fps_min'], 0)} | "
             f"completed {'all' if pooled['completed'] else 'NOT all'}")
 
 
