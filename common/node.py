@@ -36,6 +36,7 @@ from common.freshness import Presence, PresenceChange, SequenceGuard
 from common.heap import HeapTrimmer
 from common.messages import ENCODING, Message, MessageError
 from common.topics import Topic
+from common.transmit import TransmitBatcher
 
 log = logging.getLogger(__name__)
 
@@ -132,7 +133,8 @@ def source_of(sample: Any) -> str | None:
 class Publisher:
     """Publishes messages of one topic."""
 
-    def __init__(self, session: zenoh.Session, topic: Topic, vehicle_id: str, reliable: bool) -> None:
+    def __init__(self, session: zenoh.Session, topic: Topic, vehicle_id: str, reliable: bool,
+                 after_first_put: Callable[[], None] | None = None) -> None:
         self.topic = topic
         congestion = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
         self._publisher = session.declare_publisher(
@@ -140,6 +142,7 @@ class Publisher:
         )
         self._source_id = self._publisher.id
         self._source_sn = 0
+        self._after_first_put = after_first_put
 
     def put(self, message: Message) -> None:
         if not isinstance(message, self.topic.message):
@@ -147,6 +150,9 @@ class Publisher:
         # The source info lets each consumer guard this publisher's seq on its own (common/freshness.py).
         self._publisher.put(message.encode(), source_info=zenoh.SourceInfo(self._source_id, self._source_sn))
         self._source_sn += 1
+        if self._after_first_put is not None:
+            hook, self._after_first_put = self._after_first_put, None
+            hook()
 
     @property
     def has_subscribers(self) -> bool:
@@ -179,9 +185,12 @@ class Node:
 
     ``service`` None makes a tool's node (``mavline replay``, ``mavline view``): the same connection, inbox and
     publishers, but no liveliness token, since nothing waits for a tool and the four flying services stay the registry.
+    ``batch_transmit``: Zenoh's transmit threads send only once the service's loop blocks (common/transmit.py), for
+    a loop that blocks on its inbox right after it publishes.
     """
 
-    def __init__(self, service: str | None, common: config.CommonSettings, announce_on_enter: bool = True) -> None:
+    def __init__(self, service: str | None, common: config.CommonSettings, announce_on_enter: bool = True,
+                 batch_transmit: bool = False) -> None:
         if service is not None and service not in topics.SERVICES:
             raise ValueError(f"unknown service {service!r}")
         self.service = service
@@ -198,6 +207,7 @@ class Node:
         self._stop = threading.Event()
         self._subscribers: list[Any] = []
         self._token: Any = None
+        self._transmit = TransmitBatcher() if batch_transmit else None
 
     # -- lifecycle -------------------------------------------------------------------------------------------
     def __enter__(self) -> Node:
@@ -217,6 +227,7 @@ class Node:
             self.announce()
         log.info("joined Zenoh as %s (zid %s), vehicle %s", self.common.zenoh.mode, self.session.info.zid(),
                  self.vehicle_id)
+        self._batch_transmit_threads()
         return self
 
     def __exit__(self, *exc_info: Any) -> None:
@@ -251,6 +262,12 @@ class Node:
                     " (--connect-timeout S waits longer)")
             time.sleep(CONNECT_POLL_S)
 
+    def _batch_transmit_threads(self) -> None:
+        """Zenoh's transmit threads started so far under SCHED_BATCH (they start with the session's first link)."""
+        if self._transmit is not None and self._transmit.apply():
+            log.info("Zenoh transmit threads %s send once this loop blocks (SCHED_BATCH)",
+                     ", ".join(map(str, sorted(self._transmit.batched))))
+
     def announce(self) -> None:
         """Declare this service's liveliness token (once); called on the first ``inbox.get`` unless called before."""
         if self._token is None and self.session is not None and self.service is not None:
@@ -271,7 +288,9 @@ class Node:
     # -- I/O -----------------------------------------------------------------------------------------------
     def publisher(self, topic: Topic, reliable: bool = True) -> Publisher:
         assert self.session is not None, "use Node as a context manager"
-        return Publisher(self.session, topic, self.vehicle_id, reliable)
+        # A link opened after the session's first (a peer that appeared) may start more transmit threads.
+        after_first_put = self._batch_transmit_threads if self._transmit is not None else None
+        return Publisher(self.session, topic, self.vehicle_id, reliable, after_first_put)
 
     def subscribe(self, topic: Topic, latest_only: bool = False, vehicle_id: str | None = None) -> str:
         """Deliver ``topic`` into the inbox under the topic's name; returns that name."""
@@ -359,10 +378,12 @@ def service_main(
     argv: Sequence[str] | None = None,
     defaults_file: Path | None = None,
     description: str | None = None,
+    batch_transmit: bool = False,
 ) -> int:
     """Parse the command line, load the settings, join Zenoh and call ``run``; returns the exit code.
 
     Configuration errors print one line and return 2; Ctrl-C and SIGTERM stop the service cleanly (exit 0).
+    ``batch_transmit``: see :class:`Node`.
     """
     parser = config.CommandLineParser(prog=f"mavline {service.replace('_', '-')}", description=description)
     config.add_common_arguments(parser)
@@ -379,7 +400,7 @@ def service_main(
     log.info("settings: %s", config.describe(settings))
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
-        with Node(service, common, announce_on_enter=False) as node, HeapTrimmer():
+        with Node(service, common, announce_on_enter=False, batch_transmit=batch_transmit) as node, HeapTrimmer():
             try:
                 return run(node, settings) or 0
             except KeyboardInterrupt:

@@ -76,5 +76,7 @@ def run(node: Node, settings: DetectorSettings) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # The loop blocks on its inbox right after the frame's two puts: Zenoh may send them then (common/transmit.py).
     return service_main("detector", DetectorSettings, run, argv, defaults_file=DEFAULTS_FILE,
-                        description="Yellow-line detector: camera frames in, line and direction out.")
+                        description="Yellow-line detector: camera frames in, line and direction out.",
+                        batch_transmit=True)

@@ -148,5 +148,7 @@ def run(node: Node, settings: NavigatorSettings) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # The loop blocks on its inbox right after a command's put: Zenoh may send it then (common/transmit.py).
     return service_main("navigator", NavigatorSettings, run, argv, defaults_file=DEFAULTS,
-                        description="Turns the detector's directions into velocity commands.")
+                        description="Turns the detector's directions into velocity commands.",
+                        batch_transmit=True)
