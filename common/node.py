@@ -263,7 +263,8 @@ class Node:
             time.sleep(CONNECT_POLL_S)
 
     def _batch_transmit_threads(self) -> None:
-        """Zenoh's transmit threads started so far under SCHED_BATCH (they start with the session's first link)."""
+        """Zenoh's transmit threads started so far under SCHED_BATCH: called on connecting and after each publisher's
+        first put, since a link's transmit thread may start only after the connection shows."""
         if self._transmit is not None and self._transmit.apply():
             log.info("Zenoh transmit threads %s send once this loop blocks (SCHED_BATCH)",
                      ", ".join(map(str, sorted(self._transmit.batched))))
@@ -288,7 +289,6 @@ class Node:
     # -- I/O -----------------------------------------------------------------------------------------------
     def publisher(self, topic: Topic, reliable: bool = True) -> Publisher:
         assert self.session is not None, "use Node as a context manager"
-        # A link opened after the session's first (a peer that appeared) may start more transmit threads.
         after_first_put = self._batch_transmit_threads if self._transmit is not None else None
         return Publisher(self.session, topic, self.vehicle_id, reliable, after_first_put)
 

@@ -11,13 +11,20 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from common import topics
+from common.enums import Command
+from common.messages import CameraImage, Direction
 from common.node import Node
 from common.transmit import TransmitBatcher, thread_names, transmit_threads
 from support.zenoh_sessions import listening, loopback_endpoint, stop_processes
 
 REPO = Path(__file__).resolve().parents[2]
+FRAME_NS = 33_333_333
+BLANK = np.zeros((240, 320, 3), np.uint8)
+ANSWER_TIMEOUT_S = 30.0
 LINUX_ONLY = pytest.mark.skipif(not hasattr(os, "SCHED_BATCH") or not Path("/proc/self/task").is_dir(),
                                 reason="SCHED_BATCH and /proc are Linux's")
 
@@ -85,20 +92,46 @@ def _policies(pid: int) -> dict[str, int]:
     return policies
 
 
+# What makes each service publish, and what it answers with.
+PROMPTS = {
+    "detector": (topics.CAMERA_IMAGE, lambda seq: CameraImage.from_array(seq, seq * FRAME_NS, BLANK, 70.0, 70.0),
+                 topics.LINE),
+    "navigator": (topics.DIRECTION, lambda seq: Direction(seq, seq, seq * FRAME_NS, Command.SEARCH), topics.CMD_VEL),
+}
+
+
+def _first_answer(node: Node, service: str) -> None:
+    """Prompts ``service`` until its first answer comes back (until then not every declaration may be in place)."""
+    prompt_topic, prompt, answer_topic = PROMPTS[service]
+    node.subscribe(answer_topic)
+    publisher = node.publisher(prompt_topic)
+    deadline = time.monotonic() + ANSWER_TIMEOUT_S
+    for seq in range(1_000_000):
+        assert time.monotonic() < deadline, f"{service}: no {answer_topic.name} within {ANSWER_TIMEOUT_S} s"
+        publisher.put(prompt(seq))
+        received = node.inbox.get(timeout_s=0.2)
+        if received is not None and received.name == answer_topic.name:
+            return
+
+
 @LINUX_ONLY
-@pytest.mark.parametrize("service", ["detector", "navigator"])
+@pytest.mark.parametrize("service", sorted(PROMPTS))
 def test_the_flight_software_sends_from_batched_threads(service: str) -> None:
-    """A real detector and navigator, each joined to a test session: their Zenoh transmit threads are SCHED_BATCH,
-    their main threads are not."""
+    """A real detector and navigator, each joined to a test session and answering it: their Zenoh transmit threads
+    are SCHED_BATCH, their main threads are not."""
     endpoint = loopback_endpoint()
     with Node(None, listening(endpoint)) as node:
         process = subprocess.Popen([sys.executable, "-m", f"services.{service}", "--connect", endpoint],
                                    cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         try:
             assert node.wait_for_service(service, 30.0), f"{service} did not come up"
-            deadline = time.monotonic() + 10.0
-            while not (transmit := {n: p for n, p in _policies(process.pid).items() if n.startswith("tx-")}) \
-                    and time.monotonic() < deadline:
+            _first_answer(node, service)
+            # The service moves its threads right after that first put returns: give it a moment to be done.
+            deadline = time.monotonic() + 5.0
+            while True:
+                transmit = {name: policy for name, policy in _policies(process.pid).items() if name.startswith("tx-")}
+                if (transmit and set(transmit.values()) == {os.SCHED_BATCH}) or time.monotonic() > deadline:
+                    break
                 time.sleep(0.05)
             assert transmit, f"{service}: no Zenoh transmit thread found"
             assert set(transmit.values()) == {os.SCHED_BATCH}
