@@ -1,5 +1,5 @@
 """Zenoh's transmit threads under SCHED_BATCH (common/transmit.py): which threads, and for real, on a thread of this
-process and on the threads of a detector process joined to a test session."""
+process and on the threads of a detector and a navigator process answering a test session."""
 
 from __future__ import annotations
 
