@@ -3,6 +3,7 @@ process and on the threads of a detector and a navigator process answering a tes
 
 from __future__ import annotations
 
+import itertools
 import os
 import subprocess
 import sys
@@ -80,16 +81,10 @@ def test_batcher_moves_a_transmit_thread_once_and_nothing_else(named_thread: int
     assert batcher.apply() == 0  # done already: not asked again
 
 
-def _policies(pid: int) -> dict[str, int]:
-    """``{thread name: scheduling policy}`` of process ``pid`` (the first thread of each name)."""
-    policies: dict[str, int] = {}
-    for entry in Path(f"/proc/{pid}/task").iterdir():
-        try:
-            name = (entry / "comm").read_text().strip()
-            policies.setdefault(name, os.sched_getscheduler(int(entry.name)))
-        except (OSError, ValueError):
-            continue
-    return policies
+def _transmit_policies(pid: int) -> dict[int, int]:
+    """``{thread id: scheduling policy}`` of process ``pid``'s Zenoh transmit threads."""
+    tids = transmit_threads(thread_names(Path(f"/proc/{pid}/task")))
+    return {tid: os.sched_getscheduler(tid) for tid in tids}
 
 
 # What makes each service publish, and what it answers with.
@@ -100,17 +95,19 @@ PROMPTS = {
 }
 
 
-def _first_answer(node: Node, service: str) -> None:
-    """Prompts ``service`` until its first answer comes back (until then not every declaration may be in place)."""
+def _answers(node: Node, service: str, count: int) -> None:
+    """Prompts ``service`` until ``count`` answers have come back (at first not every declaration is in place)."""
     prompt_topic, prompt, answer_topic = PROMPTS[service]
     node.subscribe(answer_topic)
     publisher = node.publisher(prompt_topic)
     deadline = time.monotonic() + ANSWER_TIMEOUT_S
-    for seq in range(1_000_000):
-        assert time.monotonic() < deadline, f"{service}: no {answer_topic.name} within {ANSWER_TIMEOUT_S} s"
+    answered = 0
+    for seq in itertools.count():
+        assert time.monotonic() < deadline, f"{service}: {answered} of {count} answers within {ANSWER_TIMEOUT_S} s"
         publisher.put(prompt(seq))
         received = node.inbox.get(timeout_s=0.2)
-        if received is not None and received.name == answer_topic.name:
+        answered += received is not None and received.name == answer_topic.name
+        if answered == count:
             return
 
 
@@ -125,14 +122,10 @@ def test_the_flight_software_sends_from_batched_threads(service: str) -> None:
                                    cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         try:
             assert node.wait_for_service(service, 30.0), f"{service} did not come up"
-            _first_answer(node, service)
-            # The service moves its threads right after that first put returns: give it a moment to be done.
-            deadline = time.monotonic() + 5.0
-            while True:
-                transmit = {name: policy for name, policy in _policies(process.pid).items() if name.startswith("tx-")}
-                if (transmit and set(transmit.values()) == {os.SCHED_BATCH}) or time.monotonic() > deadline:
-                    break
-                time.sleep(0.05)
+            # The service moves its threads right after its first put returns, on the loop that then takes the next
+            # prompt: once a second answer has come, that is done.
+            _answers(node, service, 2)
+            transmit = _transmit_policies(process.pid)
             assert transmit, f"{service}: no Zenoh transmit thread found"
             assert set(transmit.values()) == {os.SCHED_BATCH}
             assert os.sched_getscheduler(process.pid) == os.SCHED_OTHER  # the main thread keeps its policy

@@ -21,7 +21,8 @@ def synthetic_flight(folder: Path, latencies: list[float | None], fps_mean: floa
         writer = csv.writer(handle)
         writer.writerow(LINE_COLUMNS)
         for seq, latency in enumerate(latencies):
-            row = {name: "" for name in LINE_COLUMNS} | {"frame_seq": seq, "cmd_latency_ms": latency or ""}
+            answered = "" if latency is None else latency  # "": no command came (0.0 is an answer)
+            row = {name: "" for name in LINE_COLUMNS} | {"frame_seq": seq, "cmd_latency_ms": answered}
             writer.writerow([row[name] for name in LINE_COLUMNS])
     metrics = {"completed": completed, "camera_fps_mean": fps_mean, "camera_fps_min": fps_min,
                "camera_fps_max": 30.0, "latency_frame_to_cmd_ms_p99": float(np.percentile(
