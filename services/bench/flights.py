@@ -27,7 +27,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 from services.bench.stats import load_average
@@ -320,13 +320,13 @@ TINY_ENV = {"MAVLINE_CAMERA_SIM_RENDERER": "tiny"}
 
 def run_closed_loop(runs_dir: Path, world: str, realtime: bool, lockstep_timeout_s: float | None,
                     busy: int = 0, render_process_too: bool = True, peer: Any = None,
-                    busy_flights: int = 1) -> dict[str, Any]:
+                    busy_flights: int = 1, lockstep_flights: int = 1) -> dict[str, Any]:
     """The ``closed_loop`` section: a whole flight in real time (if asked; beside ``busy`` spinning processes too,
     if any, as shipped and then with ``--placement shared``, ``busy_flights`` times each, alternated, each kind
     pooled by :func:`pooled_summary`), then lockstep (cut short by the monitor's land request after
-    ``lockstep_timeout_s`` wall seconds, if given), the serial loop and, if asked, the render process;
-    ``peer()`` (if given) runs the peer simulator before and after the serial lockstep flight, and the section
-    records the ratio."""
+    ``lockstep_timeout_s`` wall seconds, if given), the serial loop ``lockstep_flights`` times (summarised by
+    :func:`lockstep_summary`) and, if asked, the render process once; ``peer()`` (if given) runs the peer simulator
+    before the first serial lockstep flight and after each, and the section records the ratio."""
     section: dict[str, Any] = {}
     if realtime:
         args = ["--world", world, "--clock", "realtime"]
@@ -350,10 +350,16 @@ def run_closed_loop(runs_dir: Path, world: str, realtime: bool, lockstep_timeout
     args = ["--world", world, "--clock", "lockstep"]
     if lockstep_timeout_s is not None:
         args += ["--timeout", f"{lockstep_timeout_s:g}"]
+    # The machine's speed drifts by a quarter within minutes, ours and the peer's alike: the peer runs before our
+    # first flight and after each one, so that every flight of ours has a peer reading on either side.
     peer_runs = [peer()] if peer is not None else []
-    summary = _flight_summary(fly(args, runs_dir, "lockstep"), args)
-    if peer is not None:
-        peer_runs.append(peer())
+    serial_flights: list[FlightResult] = []
+    for round_number in range(1, lockstep_flights + 1):
+        suffix = "" if round_number == 1 else f"-{round_number}"
+        serial_flights.append(fly(args, runs_dir, f"lockstep{suffix}"))
+        if peer is not None:
+            peer_runs.append(peer())
+    summary = lockstep_summary(serial_flights, args)
     summary["whole_flight"] = lockstep_timeout_s is None
     section["lockstep"] = summary
     if render_process_too:
@@ -361,18 +367,55 @@ def run_closed_loop(runs_dir: Path, world: str, realtime: bool, lockstep_timeout
         rp["whole_flight"] = lockstep_timeout_s is None
         section["lockstep_render_process"] = rp
     if peer is not None:
-        section["peer"] = peer_section(peer_runs, summary.get("realtime_factor"))
+        ours = [flight.get("realtime_factor") for flight in summary.get("flights", [summary])]
+        section["peer"] = peer_section(peer_runs, ours)
     return section
 
 
-def peer_section(runs: list[dict[str, Any]], ours: float | None) -> dict[str, Any]:
-    """The peer runs (before and after our lockstep flight) and our factor against their mean."""
+def lockstep_summary(flights: list[FlightResult], up_args: list[str]) -> dict[str, Any]:
+    """One summary of several lockstep flights of the same command: ``realtime_factor`` and the camera's mean frame
+    rate are the flights' means, the frame -> command median is over every frame of every flight, completed only if
+    every flight did, the first failing exit code; ``flights`` keeps each flight's summary (its CPU among them). For
+    one flight, its own summary."""
+    from services.monitor.stats import summarize
+
+    summaries = [_flight_summary(flight, up_args) for flight in flights]
+    if len(summaries) == 1:
+        return summaries[0]
+
+    def mean(key: str) -> float | None:
+        values = [summary.get(key) for summary in summaries]
+        return None if any(value is None for value in values) else sum(values) / len(values)
+
+    pooled = summarize([value for flight in flights for value in frame_latencies_ms(flight.run_dir)])
+    return {
+        "command": summaries[0]["command"],
+        "exit_code": next((summary["exit_code"] for summary in summaries if summary["exit_code"]), 0),
+        "completed": all(summary.get("completed") is True for summary in summaries),
+        "realtime_factor": mean("realtime_factor"),
+        "camera_fps_mean": mean("camera_fps_mean"),
+        "latency_frame_to_cmd_ms_median": pooled.median,
+        "load": {"before": summaries[0]["load"]["before"], "after": summaries[-1]["load"]["after"]},
+        "flights": summaries,
+    }
+
+
+def peer_section(runs: list[dict[str, Any]], ours: Sequence[float | None]) -> dict[str, Any]:
+    """The peer runs (one before our first lockstep flight and one after each) against our flights' sim s per wall
+    s: ``ours_vs_peer`` is the mean of ours over the mean of the peer's; ``ours_vs_peer_each`` is each flight of ours
+    over the mean of the two peer runs on either side of it (None where one of them did not run)."""
     factors = [run["sim_s_per_wall_s"] for run in runs if "sim_s_per_wall_s" in run]
     if not factors:
         return {"runs": runs, "skipped": runs[0].get("skipped") if runs else "no peer run"}
     mean = sum(factors) / len(factors)
+    known = [factor for factor in ours if factor is not None]
+    ours_mean = sum(known) / len(known) if known and len(known) == len(ours) else None
+    each: list[float | None] = []
+    for k, factor in enumerate(ours):
+        around = [run["sim_s_per_wall_s"] for run in runs[k:k + 2] if "sim_s_per_wall_s" in run]
+        each.append(factor / (sum(around) / 2) if factor is not None and len(around) == 2 else None)
     return {"runs": runs, "sim_s_per_wall_s_mean": mean,
-            "ours_vs_peer": None if ours is None else ours / mean}
+            "ours_vs_peer": None if ours_mean is None else ours_mean / mean, "ours_vs_peer_each": each}
 
 
 def peer_runner(python: str, sim_s: float) -> Any:

@@ -12,7 +12,8 @@ Sections (every one is in the JSON; a section that did not run holds ``{"skipped
     equivalence   the floor-warp renderer against TinyRenderer on seeded poses: line-mask IoU, centroid shift
     closed_loop   all four services: real time (camera FPS, frame -> command latency; also beside --busy spinning
                   processes), lockstep (sim s per wall s; the serial loop and the render process), and the peer
-                  simulator's bare simulation (PyFlyt, if installed) before and after our lockstep flight, and the ratio
+                  simulator's bare simulation (PyFlyt, if installed) alternated with our serial lockstep flights,
+                  and the ratio
     fleet         --vehicles 1, 2, 4 in lockstep: frames per second per vehicle and in all, CPU used; 4 also with
                   TinyRenderer (the renderer before issue 12), and the ratio
     security      mavline up as shipped (mutual TLS, access policy) against --insecure, lockstep, alternated:
@@ -22,7 +23,8 @@ Sections (every one is in the JSON; a section that did not run holds ``{"skipped
 ``--only PART[,PART]`` (micro, transport, equivalence, closed_loop, fleet, security) runs some parts only, to take
 noisy figures again. ``--busy N`` also flies real time beside N busy processes (the machine made slower), as shipped
 and then with every process placed by the OS; ``--busy-flights K`` flies that pair K times, alternated, and pools
-their frames (the p99 of one flight spreads by a few ms);
+their frames (the p99 of one flight spreads by a few ms); ``--lockstep-flights K`` (3 unless --quick) flies the serial
+lockstep flight K times, with a peer run before the first and after each, and compares their means;
 ``--peer-python PY`` names the Python that has PyFlyt (default: MAVLINE_BENCH_PEER_PYTHON, the project's .venv-peer
 made by ``./dev.sh peer``, or this one if it has PyFlyt; without any, the peer is skipped with one line).
 ``--quick`` (about a minute) shortens the micro-benchmarks, flies lockstep for 15 wall seconds only and skips the
@@ -75,6 +77,7 @@ class BenchPlan:
     render_process_too: bool = True  # lockstep also with the render process on
     busy: int = 0  # real time also beside this many busy processes
     busy_flights: int = 1  # alternated pairs (split, shared) of busy flights, their frames pooled
+    lockstep_flights: int = 3  # serial lockstep flights, each followed by a peer run (the first one preceded by one)
     peer_python: str | None = None  # the Python that has PyFlyt (None: none found, the peer is skipped)
     peer_sim_s: float = 20.0  # sim seconds of each peer run
     security_pairs: int = 0  # pairs of alternated flights with and without TLS (a full `mavline bench`: SECURITY_PAIRS)
@@ -86,7 +89,7 @@ class BenchPlan:
         values: dict[str, Any] = dict(quick=True, frames_per_size=8, detector_repeats=200, physics_s=0.5,
                                       transport_frames=90, realtime_flight=False, lockstep_timeout_s=15.0,
                                       fleet_counts=(), equivalence_poses_per_world=5, render_process_too=False,
-                                      peer_sim_s=5.0, security_pairs=0)
+                                      lockstep_flights=1, peer_sim_s=5.0, security_pairs=0)
         values.update(overrides)
         return cls(**values)
 
@@ -132,7 +135,7 @@ def run_suite(plan: BenchPlan, progress: Any = print) -> dict[str, Any]:
                 peer = None if plan.peer_python is None else peer_runner(plan.peer_python, plan.peer_sim_s)
                 results["closed_loop"] = run_closed_loop(runs_dir, plan.world, plan.realtime_flight,
                                                          plan.lockstep_timeout_s, plan.busy, plan.render_process_too,
-                                                         peer, plan.busy_flights)
+                                                         peer, plan.busy_flights, plan.lockstep_flights)
                 if peer is None:
                     results["closed_loop"]["peer"] = {"skipped": "PyFlyt is not installed (./dev.sh peer, or "
                                                                  "--peer-python PYTHON)"}
@@ -370,8 +373,17 @@ def format_table(results: dict[str, Any]) -> str:
                          f"{rb.get('frames_pooled')} frames over {_f(late.get('limit_ms'), 0)} ms")
     for key, name in (("lockstep", "lockstep"), ("lockstep_render_process", "lockstep, render process")):
         ls = cl.get(key, {})
-        if ls:
-            span = "whole flight" if ls.get("whole_flight") else "first part of the flight (--quick)"
+        span = "whole flight" if ls.get("whole_flight") else "first part of the flight (--quick)"
+        if "flights" in ls:
+            flights = ls["flights"]
+            each = ", ".join(_f(flight.get("realtime_factor"), 2) for flight in flights)
+            cpu = ", ".join(_f((flight["cpu"].get("while_flying") or {}).get("cores_used"), 2) for flight in flights)
+            lines.append(f"   {name} ({span}), {len(flights)} flights: {_f(ls.get('realtime_factor'), 2)} sim s per "
+                         f"wall s on average ({each}); camera {_f(ls.get('camera_fps_mean'), 1)} fps; frame -> "
+                         f"command median {_f(ls.get('latency_frame_to_cmd_ms_median'), 1)} ms; completed "
+                         f"{_f(ls.get('completed'))}; CPU while flying {cpu} cores   load "
+                         f"{_load(ls['load']['before'])[5:]} -> {_load(ls['load']['after'])[5:]}")
+        elif ls:
             lines.append(f"   {name} ({span}): {_f(ls.get('realtime_factor'), 2)} sim s per wall s "
                          f"({_f(ls.get('sim_time_s'), 1)} sim s in {_f(ls.get('wall_time_s'), 1)} wall s); camera "
                          f"{_f(ls.get('camera_fps_mean'), 1)} fps; frame -> command median "
@@ -383,9 +395,15 @@ def format_table(results: dict[str, Any]) -> str:
         lines.append(f"   peer (PyFlyt): skipped: {peer['skipped']}")
     elif peer:
         runs = ", ".join(_f(run.get("sim_s_per_wall_s"), 2) for run in peer["runs"])
+        each = peer.get("ours_vs_peer_each") or []
+        around = ("before and after our lockstep flight" if len(each) < 2 else
+                  f"before our first lockstep flight and after each of the {len(each)}")
         lines.append(f"   peer (PyFlyt {peer['runs'][0].get('versions', {}).get('PyFlyt')}, one quadrotor, down camera "
-                     f"320x240 at 30 fps, bare simulation), before and after our lockstep flight: {runs} sim s per "
-                     f"wall s; ours / peer {_f(peer.get('ours_vs_peer'), 2)}")
+                     f"320x240 at 30 fps, bare simulation), {around}: {runs} sim s per wall s; ours / peer "
+                     f"{_f(peer.get('ours_vs_peer'), 2)}")
+        if len(each) > 1:
+            lines.append(f"      each flight of ours against the peer runs on either side: "
+                         f"{', '.join(_f(ratio, 2) for ratio in each)}")
     lines += ["", "5. Fleet, lockstep, each vehicle its own camera_sim, detector and navigator; one monitor"]
     fl = results.get("fleet", {})
     if "skipped" in fl:
@@ -442,6 +460,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--busy-flights", type=int, default=1, metavar="K",
                         help="with --busy: fly the busy pair (as shipped, then every process placed by the OS) K "
                              "times, alternated, and pool their frames (one flight's p99 spreads by a few ms)")
+    parser.add_argument("--lockstep-flights", type=int, default=None, metavar="K",
+                        help=f"fly the serial lockstep flight K times, with a peer run before the first and after "
+                             f"each (default {BenchPlan.lockstep_flights}; 1 with --quick): the ratio to the peer is "
+                             f"their means'")
     parser.add_argument("--peer-python", metavar="PYTHON",
                         help="the Python that has PyFlyt for the peer (default: MAVLINE_BENCH_PEER_PYTHON, .venv-peer "
                              "made by ./dev.sh peer, or this Python if it has PyFlyt)")
@@ -464,11 +486,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         problem = "must be >= 1" if args.busy_flights < 1 else "needs --busy N (the flights it repeats)"
         print(f"mavline bench: error: --busy-flights {args.busy_flights}: {problem}", file=sys.stderr)
         return 2
+    if args.lockstep_flights is not None and args.lockstep_flights < 1:
+        print(f"mavline bench: error: --lockstep-flights {args.lockstep_flights}: must be >= 1", file=sys.stderr)
+        return 2
     from services.bench.flights import find_peer_python
 
     overrides: dict[str, Any] = {"world": args.world, "busy": args.busy, "busy_flights": args.busy_flights,
                                  "peer_python": find_peer_python(args.peer_python),
                                  "runs_dir": Path(args.runs_dir) if args.runs_dir else None}
+    if args.lockstep_flights is not None:
+        overrides["lockstep_flights"] = args.lockstep_flights
     if args.only:
         parts = [part.strip() for part in args.only.split(",") if part.strip()]
         unknown = [part for part in parts if part not in PARTS]

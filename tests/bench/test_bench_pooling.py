@@ -1,4 +1,6 @@
-"""``mavline bench --busy N --busy-flights K``: the busy flights' frames pooled from the monitor's own files."""
+"""``mavline bench --busy N --busy-flights K``: the busy flights' frames pooled from the monitor's own files; and
+``--lockstep-flights K``: the serial lockstep flights alternated with the peer, and their means compared. Where a test
+needs flights in a given order, ``fly`` is replaced by synthetic run folders: flying is test_bench_quick's."""
 
 from __future__ import annotations
 
@@ -7,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.bench.flights import frame_latencies_ms, pooled_summary
+from services.bench import flights as bench_flights
+from services.bench.flights import FlightResult, frame_latencies_ms, lockstep_summary, peer_section, pooled_summary
 from services.bench.suite import REALTIME_P99_MS, BenchPlan, format_table, main, run_suite
 from support.bench_flights import synthetic_flight
 
@@ -77,3 +80,74 @@ def test_bad_busy_flights_exit_2_with_one_line(argv: list[str], problem: str,
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and problem in err, err
+
+
+LOCKSTEP_ARGS = ["--world", "env1", "--clock", "lockstep"]
+
+
+def test_several_lockstep_flights_give_their_mean_and_keep_each(tmp_path: Path) -> None:
+    flights = [synthetic_flight(tmp_path / name, [4.0, 6.0], 110.0 + k, 100.0, realtime_factor=factor)
+               for k, (name, factor) in enumerate((("a", 3.0), ("b", 4.5), ("c", 4.2)))]
+    summary = lockstep_summary(flights, LOCKSTEP_ARGS)
+    assert summary["realtime_factor"] == pytest.approx(3.9)
+    assert summary["camera_fps_mean"] == pytest.approx(111.0)
+    assert summary["latency_frame_to_cmd_ms_median"] == pytest.approx(5.0)
+    assert [f["realtime_factor"] for f in summary["flights"]] == [3.0, 4.5, 4.2]
+    assert summary["completed"] is True and summary["exit_code"] == 0
+    failed = synthetic_flight(tmp_path / "d", [5.0], 100.0, 90.0, completed=False, exit_code=3, realtime_factor=2.0)
+    assert lockstep_summary([*flights, failed], LOCKSTEP_ARGS)["completed"] is False
+    assert lockstep_summary([*flights, failed], LOCKSTEP_ARGS)["exit_code"] == 3
+    one = lockstep_summary(flights[:1], LOCKSTEP_ARGS)
+    assert one["realtime_factor"] == 3.0 and "flights" not in one  # one flight: its own summary, as before
+
+
+def test_the_ratio_to_the_peer_is_of_the_means_and_each_flight_sees_its_neighbours() -> None:
+    runs = [{"sim_s_per_wall_s": value} for value in (2.0, 1.6, 2.4, 2.0)]
+    section = peer_section(runs, [4.0, 4.4, 3.6])
+    assert section["sim_s_per_wall_s_mean"] == pytest.approx(2.0)
+    assert section["ours_vs_peer"] == pytest.approx(4.0 / 2.0)
+    assert section["ours_vs_peer_each"] == pytest.approx([4.0 / 1.8, 4.4 / 2.0, 3.6 / 2.2])
+    # A peer run that failed leaves the mean to the others and no ratio for the flights beside it.
+    runs[1] = {"skipped": "it crashed"}
+    section = peer_section(runs, [4.0, 4.4, 3.6])
+    assert section["sim_s_per_wall_s_mean"] == pytest.approx(6.4 / 3)
+    assert section["ours_vs_peer_each"][:2] == [None, None] and section["ours_vs_peer_each"][2] == pytest.approx(
+        3.6 / 2.2)
+    assert peer_section(runs, [4.0, None, 3.6])["ours_vs_peer"] is None  # a flight of ours without a figure
+
+
+def test_the_peer_runs_before_our_first_lockstep_flight_and_after_each(tmp_path: Path,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    order: list[str] = []
+    factors = iter([3.0, 5.0, 4.0])
+
+    def fly(up_args: list[str], runs_dir: Path, name: str, env: dict[str, str] | None = None) -> FlightResult:
+        order.append(name)
+        return synthetic_flight(runs_dir / name, [5.0, 7.0], 100.0, 90.0, realtime_factor=next(factors))
+
+    def peer() -> dict[str, float]:
+        order.append("peer")
+        return {"sim_s_per_wall_s": 2.0}
+
+    monkeypatch.setattr(bench_flights, "fly", fly)
+    section = bench_flights.run_closed_loop(tmp_path, "env1", False, None, render_process_too=False, peer=peer,
+                                            lockstep_flights=3)
+    assert order == ["peer", "lockstep", "peer", "lockstep-2", "peer", "lockstep-3", "peer"]
+    assert section["lockstep"]["realtime_factor"] == pytest.approx(4.0)
+    assert section["lockstep"]["whole_flight"] is True
+    assert section["peer"]["ours_vs_peer"] == pytest.approx(2.0)
+    assert section["peer"]["ours_vs_peer_each"] == pytest.approx([1.5, 2.5, 2.0])
+    nothing = BenchPlan(micro=False, transport_frames=0, realtime_flight=False, lockstep_flight=False,
+                        fleet_counts=(), equivalence_poses_per_world=0)
+    results = run_suite(nothing, progress=lambda text: None)
+    results["closed_loop"] = section
+    table = format_table(results)
+    assert "lockstep (whole flight), 3 flights: 4.00 sim s per wall s on average (3.00, 5.00, 4.00)" in table
+    assert "before our first lockstep flight and after each of the 3: 2.00, 2.00, 2.00, 2.00" in table
+    assert "each flight of ours against the peer runs on either side: 1.50, 2.50, 2.00" in table
+
+
+def test_bad_lockstep_flights_exit_2_with_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--lockstep-flights", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--lockstep-flights 0: must be >= 1" in err, err

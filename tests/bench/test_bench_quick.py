@@ -159,5 +159,5 @@ def test_the_peer_runs_when_pyflyt_is_there() -> None:
     assert "skipped" not in run, run
     assert run["sim_s"] >= 0.5 and run["wall_s"] > 0 and run["sim_s_per_wall_s"] > 0
     assert run["camera_frames"] >= 14 and run["resolution"] == [320, 240], run  # 30 fps of sim time
-    section = peer_section([run, run], 2.0 * run["sim_s_per_wall_s"])
+    section = peer_section([run, run], [2.0 * run["sim_s_per_wall_s"]])
     assert section["ours_vs_peer"] == pytest.approx(2.0)
