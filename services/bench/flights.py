@@ -476,19 +476,46 @@ def _fleet_figures(args: list[str], result: FlightResult, count: int, env: dict[
 
 
 def run_fleet(runs_dir: Path, world: str, counts: list[int], wall_s: float,
-              baseline_count: int | None = 4) -> dict[str, Any]:
+              baseline_count: int | None = 4, baseline_pairs: int = 1) -> dict[str, Any]:
     """The ``fleet`` section: ``--vehicles N`` in lockstep for each N, landed by the monitor after ``wall_s``; for
-    N = ``baseline_count`` also with TinyRenderer right after (key ``"<N>_tiny"``) and the ratio of the two."""
+    N = ``baseline_count`` also with TinyRenderer right after (key ``"<N>_tiny"``) and the ratio of the two. With
+    ``baseline_pairs`` K > 1 that pair is flown K times, the order reversed on every second one (ours, tiny, tiny,
+    ours, ...): ``vs_tiny`` is then the ratio of the means of the frames per second in all, each pair's flights are
+    under ``"<N>_pairs"``, and the ``"<N>"`` and ``"<N>_tiny"`` entries stay the first pair's."""
     results: dict[str, Any] = {}
     for count in counts:
         args = ["--world", world, "--clock", "lockstep", "--vehicles", str(count), "--timeout", f"{wall_s:g}"]
         results[str(count)] = _fleet_figures(args, fly(args, runs_dir, f"fleet{count}"), count, None)
-        if count == baseline_count:
-            tiny = _fleet_figures(args, fly(args, runs_dir, f"fleet{count}_tiny", TINY_ENV), count, TINY_ENV)
-            results[f"{count}_tiny"] = tiny
-            ours, theirs = results[str(count)]["fps_total"], tiny["fps_total"]
-            results[str(count)]["vs_tiny"] = ours / theirs if ours and theirs else None
+        if count != baseline_count:
+            continue
+        # The machine's speed drifts within minutes: the pairs alternate so that a drift weighs on both renderers.
+        ours_fps, tiny_fps = [results[str(count)]["fps_total"]], []
+        for pair in range(1, baseline_pairs + 1):
+            suffix = "" if pair == 1 else f"-{pair}"
+            order = ("tiny", "ours") if pair % 2 == 0 else ("ours", "tiny")
+            for kind in order:
+                if pair == 1 and kind == "ours":
+                    continue  # the counts' own flight above
+                env = TINY_ENV if kind == "tiny" else None
+                name = f"fleet{count}{'_tiny' if kind == 'tiny' else ''}{suffix}"
+                figures = _fleet_figures(args, fly(args, runs_dir, name, env), count, env)
+                if pair == 1:
+                    results[f"{count}_tiny"] = figures
+                (tiny_fps if kind == "tiny" else ours_fps).append(figures["fps_total"])
+        results[str(count)]["vs_tiny"] = ratio_of_means(ours_fps, tiny_fps)
+        if baseline_pairs > 1:
+            results[f"{count}_pairs"] = {"fps_total": ours_fps, "fps_total_tiny": tiny_fps}
     return results
+
+
+def ratio_of_means(ours: Sequence[float | None], theirs: Sequence[float | None]) -> float | None:
+    """mean(ours) / mean(theirs), or None if either is empty or holds a None or theirs averages 0."""
+    ours_known = [value for value in ours if value is not None]
+    theirs_known = [value for value in theirs if value is not None]
+    if not ours_known or not theirs_known or len(ours_known) < len(ours) or len(theirs_known) < len(theirs):
+        return None
+    mean_theirs = sum(theirs_known) / len(theirs_known)
+    return None if not mean_theirs else (sum(ours_known) / len(ours_known)) / mean_theirs
 
 
 def temporary_runs_dir() -> Path:

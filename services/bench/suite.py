@@ -15,7 +15,7 @@ Sections (every one is in the JSON; a section that did not run holds ``{"skipped
                   simulator's bare simulation (PyFlyt, if installed) alternated with our serial lockstep flights,
                   and the ratio
     fleet         --vehicles 1, 2, 4 in lockstep: frames per second per vehicle and in all, CPU used; 4 also with
-                  TinyRenderer (the renderer before issue 12), and the ratio
+                  TinyRenderer (the renderer before issue 12), the pair flown twice, alternated, and the ratio
     security      mavline up as shipped (mutual TLS, access policy) against --insecure, lockstep, alternated:
                   camera FPS and frame -> command latency median/p99 of each, and their ratio
     targets       where each figure stands against the issue's targets (the run never fails on them)
@@ -73,6 +73,7 @@ class BenchPlan:
     fleet_counts: tuple[int, ...] = (1, 2, 4)
     fleet_wall_s: float = 40.0
     fleet_baseline_count: int | None = 4  # this fleet also flown with TinyRenderer, as the baseline
+    fleet_baseline_pairs: int = 2  # that pair flown this many times, alternated (ours, tiny, tiny, ours, ...)
     equivalence_poses_per_world: int = 50  # 0: skip the renderer equivalence
     render_process_too: bool = True  # lockstep also with the render process on
     busy: int = 0  # real time also beside this many busy processes
@@ -145,7 +146,7 @@ def run_suite(plan: BenchPlan, progress: Any = print) -> dict[str, Any]:
                 progress(f"fleet: --vehicles {', '.join(map(str, plan.fleet_counts))} in lockstep, "
                          f"{plan.fleet_wall_s:g} s each ...")
                 results["fleet"] = run_fleet(runs_dir, plan.world, list(plan.fleet_counts), plan.fleet_wall_s,
-                                             plan.fleet_baseline_count)
+                                             plan.fleet_baseline_count, plan.fleet_baseline_pairs)
             else:
                 results["fleet"] = {"skipped": "--quick: three fleet flights take about three minutes"
                                     if plan.quick else "not asked for"}
@@ -412,6 +413,8 @@ def format_table(results: dict[str, Any]) -> str:
         lines.append("   N   fps per vehicle (each)          fps in all   CPU cores while flying (camera_sim/detector/"
                      "navigator/monitor)")
         for count, f in fl.items():
+            if count.endswith("_pairs"):
+                continue  # the alternated pairs: one line after the table
             count = count.replace("_tiny", " tiny")
             each = "/".join(_f(x.get("camera_fps_mean"), 1) for x in f["vehicles"].values())
             flying = f["cpu"].get("while_flying") or {}
@@ -421,6 +424,14 @@ def format_table(results: dict[str, Any]) -> str:
             lines.append(f"   {count:<6} {_f(f['fps_per_vehicle_mean'], 1):>5} ({each:<22}) "
                          f"{_f(f['fps_total'], 1):>8}{vs}   {_f(flying.get('cores_used'), 2)} ({split})   load "
                          f"{_load(f['load']['before'])[5:]} -> {_load(f['load']['after'])[5:]}")
+        for key, pairs in fl.items():
+            if key.endswith("_pairs"):
+                count = key.removesuffix("_pairs")
+                ours = ", ".join(_f(value, 1) for value in pairs["fps_total"])
+                tiny = ", ".join(_f(value, 1) for value in pairs["fps_total_tiny"])
+                lines.append(f"   {count} against tiny, {len(pairs['fps_total'])} alternated pairs (ours, tiny, tiny, "
+                             f"ours, ...): {ours} against {tiny} frames per second in all: "
+                             f"{_f(fl[count].get('vs_tiny'), 2)} x")
     lines += ["", "6. The cost of security: mavline up (mutual TLS, access policy) vs --insecure, lockstep, alternated"]
     sec = results.get("security", {})
     if "skipped" in sec or not sec:

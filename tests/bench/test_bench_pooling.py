@@ -17,6 +17,15 @@ from support.bench_flights import synthetic_flight
 UP_ARGS = ["--world", "env1", "--clock", "realtime"]
 
 
+def table_with(part: str, section: dict) -> str:
+    """The bench's table of a run that measured nothing but ``section`` (as the ``part`` section)."""
+    nothing = BenchPlan(micro=False, transport_frames=0, realtime_flight=False, lockstep_flight=False,
+                        fleet_counts=(), equivalence_poses_per_world=0)
+    results = run_suite(nothing, progress=lambda text: None)
+    results[part] = section
+    return format_table(results)
+
+
 def test_latencies_come_from_line_csv_without_the_unanswered_frames(tmp_path: Path) -> None:
     flight = synthetic_flight(tmp_path / "a", [5.0, None, 7.5], 30.0, 30.0)
     assert frame_latencies_ms(flight.run_dir) == [5.0, 7.5]
@@ -64,11 +73,7 @@ def test_the_table_gives_each_flight_and_the_late_share(tmp_path: Path) -> None:
     flights = [synthetic_flight(tmp_path / "a", [10.0] * 99 + [30.0], 30.0, 30.0),
                synthetic_flight(tmp_path / "b", [12.0] * 100, 30.0, 30.0)]
     busy = {**pooled_summary(flights, UP_ARGS), "busy_processes": 2}
-    nothing = BenchPlan(micro=False, transport_frames=0, realtime_flight=False, lockstep_flight=False,
-                        fleet_counts=(), equivalence_poses_per_world=0)
-    results = run_suite(nothing, progress=lambda text: None)
-    results["closed_loop"] = {"realtime_busy": busy}
-    table = format_table(results)
+    table = table_with("closed_loop", {"realtime_busy": busy})
     assert "2 flights pooled" in table
     assert "0.5 % of 200 frames over 20 ms" in table
 
@@ -137,11 +142,7 @@ def test_the_peer_runs_before_our_first_lockstep_flight_and_after_each(tmp_path:
     assert section["lockstep"]["whole_flight"] is True
     assert section["peer"]["ours_vs_peer"] == pytest.approx(2.0)
     assert section["peer"]["ours_vs_peer_each"] == pytest.approx([1.5, 2.5, 2.0])
-    nothing = BenchPlan(micro=False, transport_frames=0, realtime_flight=False, lockstep_flight=False,
-                        fleet_counts=(), equivalence_poses_per_world=0)
-    results = run_suite(nothing, progress=lambda text: None)
-    results["closed_loop"] = section
-    table = format_table(results)
+    table = table_with("closed_loop", section)
     assert "lockstep (whole flight), 3 flights: 4.00 sim s per wall s on average (3.00, 5.00, 4.00)" in table
     assert "before our first lockstep flight and after each of the 3: 2.00, 2.00, 2.00, 2.00" in table
     assert "each flight of ours against the peer runs on either side: 1.50, 2.50, 2.00" in table
@@ -151,3 +152,37 @@ def test_bad_lockstep_flights_exit_2_with_one_line(capsys: pytest.CaptureFixture
     assert main(["--lockstep-flights", "0"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--lockstep-flights 0: must be >= 1" in err, err
+
+
+def test_the_fleet_pairs_alternate_and_compare_their_means(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    order: list[str] = []
+    fps = {"fleet2": 100.0, "fleet4": 160.0, "fleet4_tiny": 80.0, "fleet4_tiny-2": 70.0, "fleet4-2": 140.0}
+
+    def fly(up_args: list[str], runs_dir: Path, name: str, env: dict[str, str] | None = None) -> FlightResult:
+        order.append(name)
+        assert (env == bench_flights.TINY_ENV) == ("tiny" in name)
+        count = int(up_args[up_args.index("--vehicles") + 1])
+        per_vehicle = {f"mav{k}": {"camera_fps_mean": fps[name] / count} for k in range(count)}
+        return FlightResult(0, {"vehicles": per_vehicle}, {}, 40.0, [1.0] * 3, [1.0] * 3, [], None)
+
+    monkeypatch.setattr(bench_flights, "fly", fly)
+    fleet = bench_flights.run_fleet(tmp_path, "env1", [2, 4], 40.0, baseline_count=4, baseline_pairs=2)
+    assert order == ["fleet2", "fleet4", "fleet4_tiny", "fleet4_tiny-2", "fleet4-2"]
+    assert fleet["4"]["fps_total"] == pytest.approx(160.0) and fleet["4_tiny"]["fps_total"] == pytest.approx(80.0)
+    assert fleet["4"]["vs_tiny"] == pytest.approx(150.0 / 75.0)
+    assert fleet["4_pairs"] == {"fps_total": pytest.approx([160.0, 140.0]), "fps_total_tiny": pytest.approx([80.0, 70.0])}
+    assert "vs_tiny" not in fleet["2"]
+    table = table_with("fleet", fleet)
+    assert "4 against tiny, 2 alternated pairs (ours, tiny, tiny, ours, ...): 160.0, 140.0 against 80.0, 70.0" in table
+    assert "(2.00 x tiny)" in table
+    # One pair, as before: no pairs entry, the ratio of the two flights.
+    order.clear()
+    one = bench_flights.run_fleet(tmp_path, "env1", [4], 40.0, baseline_count=4, baseline_pairs=1)
+    assert order == ["fleet4", "fleet4_tiny"] and "4_pairs" not in one and one["4"]["vs_tiny"] == pytest.approx(2.0)
+
+
+def test_a_ratio_of_means_needs_every_figure() -> None:
+    assert bench_flights.ratio_of_means([4.0, 2.0], [1.0, 2.0]) == pytest.approx(2.0)
+    assert bench_flights.ratio_of_means([4.0, None], [1.0]) is None
+    assert bench_flights.ratio_of_means([4.0], []) is None
+    assert bench_flights.ratio_of_means([4.0], [0.0]) is None
