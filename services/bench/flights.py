@@ -300,6 +300,14 @@ def pooled_summary(flights: list[FlightResult], up_args: list[str]) -> dict[str,
     }
 
 
+def p99_vs_quiet(busy: dict[str, Any], quiet: dict[str, Any]) -> float | None:
+    """The busy flights' frame -> command p99 over the quiet real-time flight's of the same run (None if either is
+    missing). The spinners leave the flight software half the CPU, so about 2 means a tail that slows as the CPU does;
+    an absolute p99 target then holds only on an hour whose quiet p99 is under half of it."""
+    busy_p99, quiet_p99 = busy.get("latency_frame_to_cmd_ms_p99"), quiet.get("latency_frame_to_cmd_ms_p99")
+    return None if busy_p99 is None or not quiet_p99 else busy_p99 / quiet_p99
+
+
 @contextlib.contextmanager
 def busy_processes(count: int) -> Iterator[list[int]]:
     """``count`` processes that each keep one core busy (a spinning Python loop) while the block runs: the machine
@@ -343,8 +351,11 @@ def run_closed_loop(runs_dir: Path, world: str, realtime: bool, lockstep_timeout
                     suffix = "" if round_number == 1 else f"-{round_number}"
                     split_flights.append(fly(args, runs_dir, f"realtime_busy{suffix}"))
                     shared_flights.append(fly(shared_args, runs_dir, f"realtime_busy_shared{suffix}"))
-            section["realtime_busy"] = {**pooled_summary(split_flights, args), "busy_processes": busy}
-            section["realtime_busy_shared"] = {**pooled_summary(shared_flights, shared_args), "busy_processes": busy}
+            for key, pool, flown in (("realtime_busy", split_flights, args),
+                                     ("realtime_busy_shared", shared_flights, shared_args)):
+                summary = {**pooled_summary(pool, flown), "busy_processes": busy}
+                summary["p99_vs_quiet"] = p99_vs_quiet(summary, section["realtime"])
+                section[key] = summary
     else:
         section["realtime"] = {"skipped": "--quick: a whole real-time flight takes about two minutes"}
     args = ["--world", world, "--clock", "lockstep"]

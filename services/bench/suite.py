@@ -372,6 +372,9 @@ def format_table(results: dict[str, Any]) -> str:
             each = ", ".join(_f(flight.get("latency_frame_to_cmd_ms_p99"), 1) for flight in flights)
             lines.append(f"      p99 of each flight: {each} ms; {_f(late.get('pct'), 1)} % of "
                          f"{rb.get('frames_pooled')} frames over {_f(late.get('limit_ms'), 0)} ms")
+        if rb.get("p99_vs_quiet") is not None:
+            lines.append(f"      p99 against the quiet flight above: {_f(rb['p99_vs_quiet'], 2)} x (the busy processes "
+                         f"leave the flight software half the CPU)")
     for key, name in (("lockstep", "lockstep"), ("lockstep_render_process", "lockstep, render process")):
         ls = cl.get(key, {})
         span = "whole flight" if ls.get("whole_flight") else "first part of the flight (--quick)"

@@ -4,6 +4,8 @@ needs flights in a given order, ``fly`` is replaced by synthetic run folders: fl
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -76,6 +78,42 @@ def test_the_table_gives_each_flight_and_the_late_share(tmp_path: Path) -> None:
     table = table_with("closed_loop", {"realtime_busy": busy})
     assert "2 flights pooled" in table
     assert "0.5 % of 200 frames over 20 ms" in table
+
+
+def test_the_busy_tail_is_compared_with_the_quiet_flight_of_the_same_run(tmp_path: Path,
+                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    order: list[str] = []
+    tails = {"realtime": 10.0, "realtime_busy": 18.0, "realtime_busy_shared": 25.0}
+
+    def fly(up_args: list[str], runs_dir: Path, name: str, env: dict[str, str] | None = None) -> FlightResult:
+        order.append(name)
+        kind = name.split("-")[0]
+        return synthetic_flight(runs_dir / name, [5.0] * 98 + [tails.get(kind, 5.0)] * 2, 30.0, 30.0,
+                                realtime_factor=4.0)
+
+    @contextlib.contextmanager
+    def no_spinners(count: int) -> Iterator[list[int]]:
+        order.append(f"spinners {count}")
+        yield []
+
+    monkeypatch.setattr(bench_flights, "fly", fly)
+    monkeypatch.setattr(bench_flights, "busy_processes", no_spinners)
+    section = bench_flights.run_closed_loop(tmp_path, "env1", True, None, busy=2, render_process_too=False,
+                                            busy_flights=2)
+    assert order == ["realtime", "spinners 2", "realtime_busy", "realtime_busy_shared", "realtime_busy-2",
+                     "realtime_busy_shared-2", "lockstep"]
+    assert section["realtime_busy"]["p99_vs_quiet"] == pytest.approx(1.8)
+    assert section["realtime_busy_shared"]["p99_vs_quiet"] == pytest.approx(2.5)
+    assert "p99 against the quiet flight above: 1.80 x" in table_with("closed_loop", section)
+
+
+def test_the_tail_ratio_needs_both_flights() -> None:
+    assert bench_flights.p99_vs_quiet({"latency_frame_to_cmd_ms_p99": 30.0}, {"latency_frame_to_cmd_ms_p99": 12.0}) \
+        == pytest.approx(2.5)
+    assert bench_flights.p99_vs_quiet({"latency_frame_to_cmd_ms_p99": 30.0}, {"skipped": "--quick"}) is None
+    assert bench_flights.p99_vs_quiet({}, {"latency_frame_to_cmd_ms_p99": 12.0}) is None
+    assert bench_flights.p99_vs_quiet({"latency_frame_to_cmd_ms_p99": 30.0}, {"latency_frame_to_cmd_ms_p99": 0.0}) \
+        is None
 
 
 @pytest.mark.parametrize("argv, problem", [(["--busy-flights", "0", "--busy", "2"], "must be >= 1"),
