@@ -34,6 +34,7 @@ from services.bench.flights import (  # noqa: E402
     busy_processes,
     fly,
     pooled_summary,
+    round_order,
     temporary_runs_dir,
 )
 from services.bench.suite import _f  # noqa: E402  (the bench table's number format: "-" for None)
@@ -77,11 +78,6 @@ def parse_arms(texts: Sequence[str]) -> list[Arm]:
     if len(set(names)) != len(names):
         raise UsageError(f"arm names repeat: {', '.join(names)}")
     return arms
-
-
-def round_order(arms: Sequence[Arm], round_number: int) -> list[Arm]:
-    """The arms in the order round ``round_number`` (from 1) flies them: as given, then reversed, and so on."""
-    return list(arms) if round_number % 2 else list(reversed(arms))
 
 
 def figure(result: FlightResult, clock: str) -> float | None:

@@ -27,12 +27,13 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from collections.abc import Iterator, Sequence
-from typing import Any
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any, TypeVar
 
 from services.bench.stats import load_average
 from services.bench.transport import free_port
 
+T = TypeVar("T")
 CLOCK_TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 CPU_SAMPLE_PERIOD_S = 0.25
 FLYING_MARGIN_S = 1.0
@@ -264,6 +265,43 @@ def frame_latencies_ms(run_dir: Path | None) -> list[float]:
     return [float(value) for value in column if value == value]  # NaN: a frame without an answer
 
 
+def round_name(base: str, round_number: int) -> str:
+    """The run folder's name of round ``round_number`` (from 1) of a repeated flight: ``base``, ``base-2``, ..."""
+    return base if round_number == 1 else f"{base}-{round_number}"
+
+
+def round_order(items: Sequence[T], round_number: int) -> list[T]:
+    """``items`` in the order round ``round_number`` (from 1) flies them: as given, then reversed, and so on, so that
+    a machine that drifts within the sitting weighs on each alike."""
+    return list(items) if round_number % 2 else list(reversed(items))
+
+
+def _pooled_latencies_ms(flights: Sequence[FlightResult]) -> list[float]:
+    """The frame -> command latencies of every answered frame of every flight, in flight order."""
+    return [value for flight in flights for value in frame_latencies_ms(flight.run_dir)]
+
+
+def _across(summaries: Sequence[dict[str, Any]], key: str, pick: Callable[[list[Any]], Any]) -> Any:
+    """``pick`` of the flights' ``key``, or None if a flight lacks it."""
+    values = [summary.get(key) for summary in summaries]
+    return None if any(value is None for value in values) else pick(values)
+
+
+def _mean(values: list[float]) -> float:
+    return sum(values) / len(values)
+
+
+def _outcome(summaries: list[dict[str, Any]]) -> dict[str, Any]:
+    """What every summary of several flights says of them alike: the first failing exit code, completed only if
+    every flight did, the load before the first and after the last, and each flight's own summary."""
+    return {
+        "exit_code": next((summary["exit_code"] for summary in summaries if summary["exit_code"]), 0),
+        "completed": all(summary.get("completed") is True for summary in summaries),
+        "load": {"before": summaries[0]["load"]["before"], "after": summaries[-1]["load"]["after"]},
+        "flights": summaries,
+    }
+
+
 def pooled_summary(flights: list[FlightResult], up_args: list[str]) -> dict[str, Any]:
     """One summary of several flights of the same command, with the keys of one flight's: the camera figures of the
     worst flight (lowest mean, lowest min, highest max), completed only if every flight did, the first failing exit
@@ -275,28 +313,20 @@ def pooled_summary(flights: list[FlightResult], up_args: list[str]) -> dict[str,
     from services.monitor.stats import summarize
 
     summaries = [_flight_summary(flight, up_args) for flight in flights]
-    latencies = [value for flight in flights for value in frame_latencies_ms(flight.run_dir)]
+    latencies = _pooled_latencies_ms(flights)
     pooled = summarize(latencies)
     late = sum(value > REALTIME_P99_MS for value in latencies)
-
-    def across(key: str, pick: Any) -> Any:
-        values = [summary.get(key) for summary in summaries]
-        return None if any(value is None for value in values) else pick(values)
-
     first = summaries[0] if len(summaries) == 1 else {"command": summaries[0]["command"]}
     return {
         **first,
-        "exit_code": next((summary["exit_code"] for summary in summaries if summary["exit_code"]), 0),
-        "completed": all(summary.get("completed") is True for summary in summaries),
-        "camera_fps_mean": across("camera_fps_mean", min),
-        "camera_fps_min": across("camera_fps_min", min),
-        "camera_fps_max": across("camera_fps_max", max),
+        **_outcome(summaries),
+        "camera_fps_mean": _across(summaries, "camera_fps_mean", min),
+        "camera_fps_min": _across(summaries, "camera_fps_min", min),
+        "camera_fps_max": _across(summaries, "camera_fps_max", max),
         "latency_frame_to_cmd_ms_median": pooled.median,
         "latency_frame_to_cmd_ms_p99": pooled.p99,
         "frames_pooled": pooled.count,
         "frames_over_ms": {"limit_ms": REALTIME_P99_MS, "pct": 100.0 * late / len(latencies) if latencies else None},
-        "load": {"before": summaries[0]["load"]["before"], "after": summaries[-1]["load"]["after"]},
-        "flights": summaries,
     }
 
 
@@ -348,9 +378,8 @@ def run_closed_loop(runs_dir: Path, world: str, realtime: bool, lockstep_timeout
             shared_flights: list[FlightResult] = []
             with busy_processes(busy):
                 for round_number in range(1, busy_flights + 1):
-                    suffix = "" if round_number == 1 else f"-{round_number}"
-                    split_flights.append(fly(args, runs_dir, f"realtime_busy{suffix}"))
-                    shared_flights.append(fly(shared_args, runs_dir, f"realtime_busy_shared{suffix}"))
+                    split_flights.append(fly(args, runs_dir, round_name("realtime_busy", round_number)))
+                    shared_flights.append(fly(shared_args, runs_dir, round_name("realtime_busy_shared", round_number)))
             for key, pool, flown in (("realtime_busy", split_flights, args),
                                      ("realtime_busy_shared", shared_flights, shared_args)):
                 summary = {**pooled_summary(pool, flown), "busy_processes": busy}
@@ -366,8 +395,7 @@ def run_closed_loop(runs_dir: Path, world: str, realtime: bool, lockstep_timeout
     peer_runs = [peer()] if peer is not None else []
     serial_flights: list[FlightResult] = []
     for round_number in range(1, lockstep_flights + 1):
-        suffix = "" if round_number == 1 else f"-{round_number}"
-        serial_flights.append(fly(args, runs_dir, f"lockstep{suffix}"))
+        serial_flights.append(fly(args, runs_dir, round_name("lockstep", round_number)))
         if peer is not None:
             peer_runs.append(peer())
     summary = lockstep_summary(serial_flights, args)
@@ -393,21 +421,12 @@ def lockstep_summary(flights: list[FlightResult], up_args: list[str]) -> dict[st
     summaries = [_flight_summary(flight, up_args) for flight in flights]
     if len(summaries) == 1:
         return summaries[0]
-
-    def mean(key: str) -> float | None:
-        values = [summary.get(key) for summary in summaries]
-        return None if any(value is None for value in values) else sum(values) / len(values)
-
-    pooled = summarize([value for flight in flights for value in frame_latencies_ms(flight.run_dir)])
     return {
         "command": summaries[0]["command"],
-        "exit_code": next((summary["exit_code"] for summary in summaries if summary["exit_code"]), 0),
-        "completed": all(summary.get("completed") is True for summary in summaries),
-        "realtime_factor": mean("realtime_factor"),
-        "camera_fps_mean": mean("camera_fps_mean"),
-        "latency_frame_to_cmd_ms_median": pooled.median,
-        "load": {"before": summaries[0]["load"]["before"], "after": summaries[-1]["load"]["after"]},
-        "flights": summaries,
+        **_outcome(summaries),
+        "realtime_factor": _across(summaries, "realtime_factor", _mean),
+        "camera_fps_mean": _across(summaries, "camera_fps_mean", _mean),
+        "latency_frame_to_cmd_ms_median": summarize(_pooled_latencies_ms(flights)).median,
     }
 
 
@@ -418,15 +437,13 @@ def peer_section(runs: list[dict[str, Any]], ours: Sequence[float | None]) -> di
     factors = [run["sim_s_per_wall_s"] for run in runs if "sim_s_per_wall_s" in run]
     if not factors:
         return {"runs": runs, "skipped": runs[0].get("skipped") if runs else "no peer run"}
-    mean = sum(factors) / len(factors)
-    known = [factor for factor in ours if factor is not None]
-    ours_mean = sum(known) / len(known) if known and len(known) == len(ours) else None
     each: list[float | None] = []
     for k, factor in enumerate(ours):
         around = [run["sim_s_per_wall_s"] for run in runs[k:k + 2] if "sim_s_per_wall_s" in run]
         each.append(factor / (sum(around) / 2) if factor is not None and len(around) == 2 else None)
-    return {"runs": runs, "sim_s_per_wall_s_mean": mean,
-            "ours_vs_peer": None if ours_mean is None else ours_mean / mean, "ours_vs_peer_each": each}
+    # A skipped peer run leaves the mean to the others; every flight of ours must have its figure.
+    return {"runs": runs, "sim_s_per_wall_s_mean": _mean(factors), "ours_vs_peer": ratio_of_means(ours, factors),
+            "ours_vs_peer_each": each}
 
 
 def peer_runner(python: str, sim_s: float) -> Any:
@@ -502,13 +519,11 @@ def run_fleet(runs_dir: Path, world: str, counts: list[int], wall_s: float,
         # The machine's speed drifts within minutes: the pairs alternate so that a drift weighs on both renderers.
         ours_fps, tiny_fps = [results[str(count)]["fps_total"]], []
         for pair in range(1, baseline_pairs + 1):
-            suffix = "" if pair == 1 else f"-{pair}"
-            order = ("tiny", "ours") if pair % 2 == 0 else ("ours", "tiny")
-            for kind in order:
+            for kind in round_order(("ours", "tiny"), pair):
                 if pair == 1 and kind == "ours":
                     continue  # the counts' own flight above
                 env = TINY_ENV if kind == "tiny" else None
-                name = f"fleet{count}{'_tiny' if kind == 'tiny' else ''}{suffix}"
+                name = round_name(f"fleet{count}_tiny" if kind == "tiny" else f"fleet{count}", pair)
                 figures = _fleet_figures(args, fly(args, runs_dir, name, env), count, env)
                 if pair == 1:
                     results[f"{count}_tiny"] = figures
@@ -525,8 +540,8 @@ def ratio_of_means(ours: Sequence[float | None], theirs: Sequence[float | None])
     theirs_known = [value for value in theirs if value is not None]
     if not ours_known or not theirs_known or len(ours_known) < len(ours) or len(theirs_known) < len(theirs):
         return None
-    mean_theirs = sum(theirs_known) / len(theirs_known)
-    return None if not mean_theirs else (sum(ours_known) / len(ours_known)) / mean_theirs
+    mean_theirs = _mean(theirs_known)
+    return None if not mean_theirs else _mean(ours_known) / mean_theirs
 
 
 def temporary_runs_dir() -> Path:
