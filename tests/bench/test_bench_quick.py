@@ -146,7 +146,7 @@ def test_the_peer_is_skipped_in_one_line_without_pyflyt(tmp_path) -> None:
     fake.chmod(0o755)
     run = peer_runner(str(fake), 0.2)()
     assert set(run) == {"skipped"} and "PyFlyt is not installed" in run["skipped"], run
-    assert peer_section([run, run], 5.0)["skipped"] == run["skipped"]
+    assert peer_section([run, run], [5.0])["skipped"] == run["skipped"]
 
 
 def test_the_peer_runs_when_pyflyt_is_there() -> None:
