@@ -440,7 +440,7 @@ def peer_section(runs: list[dict[str, Any]], ours: Sequence[float | None]) -> di
     each: list[float | None] = []
     for k, factor in enumerate(ours):
         around = [run["sim_s_per_wall_s"] for run in runs[k:k + 2] if "sim_s_per_wall_s" in run]
-        each.append(factor / (sum(around) / 2) if factor is not None and len(around) == 2 else None)
+        each.append(factor / _mean(around) if factor is not None and len(around) == 2 else None)
     # A skipped peer run leaves the mean to the others; every flight of ours must have its figure.
     return {"runs": runs, "sim_s_per_wall_s_mean": _mean(factors), "ours_vs_peer": ratio_of_means(ours, factors),
             "ours_vs_peer_each": each}
@@ -494,7 +494,7 @@ def _fleet_figures(args: list[str], result: FlightResult, count: int, env: dict[
         "command": [*(f"{k}={v}" for k, v in (env or {}).items()), "mavline", "up", *args],
         "exit_code": result.exit_code,
         "vehicles": per_vehicle,
-        "fps_per_vehicle_mean": sum(fps) / len(fps) if fps and None not in fps else None,
+        "fps_per_vehicle_mean": _mean(fps) if fps and None not in fps else None,
         "fps_total": sum(fps) if fps and None not in fps else None,
         "processed_fps_total": sum(processed) if processed and None not in processed else None,
         "cpu": result.cpu,
