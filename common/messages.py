@@ -185,6 +185,9 @@ class Message:
 
     CHECKS: ClassVar[dict[str, Any]]
     ADDED_IN_V2: ClassVar[tuple[str, ...]] = ()  # optional fields a version-1 payload does not have
+    # Fields that any payload may leave out (they decode as their defaults): added within a version, which needs no
+    # bump, because every decoder ignores keys it does not know.
+    OPTIONAL_ON_WIRE: ClassVar[tuple[str, ...]] = ()
 
     def __post_init__(self) -> None:
         # Validate on construction too, so a producer cannot publish what a consumer would reject.
@@ -214,11 +217,11 @@ class Message:
             raise MessageError(f"{cls.__name__}: schema version {version!r}, expected one of "
                                f"{', '.join(map(str, READABLE_VERSIONS))}")
         names = [name for name in cls.CHECKS if version >= 2 or name not in cls.ADDED_IN_V2]
-        missing = [name for name in names if name not in wire]
+        missing = [name for name in names if name not in wire and name not in cls.OPTIONAL_ON_WIRE]
         if missing:
             raise MessageError(f"{cls.__name__}: missing field(s) {', '.join(missing)}")
         try:
-            return cls(**{name: wire[name] for name in names})
+            return cls(**{name: wire[name] for name in names if name in wire})
         except MessageError:
             raise
         except (TypeError, ValueError, OverflowError) as exc:
@@ -246,6 +249,10 @@ class CameraImage(Message):
     (odometry) frame, z = height above the floor; pose_rpy_rad: [roll, pitch, yaw] (R = Rz(yaw) Ry(pitch) Rx(roll));
     both or neither. velocity_mps: [vx, vy, vz] in the world frame. mount_offset_m: the camera's position in the
     body frame [x forward, y left, z up] (camera_sim: [0, 0, -camera_drop_m]).
+
+    lockstep (optional on the wire, default False): the sender waits for this frame's answer, and sends the next
+    frame before that answer (camera_sim's lockstep clock): a consumer answers every such frame, in order, and never
+    skips one for a newer frame, or the simulation stands still for its lockstep timeout.
     """
 
     seq: int
@@ -260,6 +267,7 @@ class CameraImage(Message):
     pose_rpy_rad: tuple[float, float, float] | None = None
     velocity_mps: tuple[float, float, float] | None = None
     mount_offset_m: tuple[float, float, float] | None = None
+    lockstep: bool = False
 
     CHECKS: ClassVar[dict[str, Any]] = {
         "seq": _uint,
@@ -274,8 +282,10 @@ class CameraImage(Message):
         "pose_rpy_rad": _optional(_vec(3)),
         "velocity_mps": _optional(_vec(3)),
         "mount_offset_m": _optional(_vec(3)),
+        "lockstep": _bool,
     }
     ADDED_IN_V2: ClassVar[tuple[str, ...]] = ("pose_xyz_m", "pose_rpy_rad", "velocity_mps", "mount_offset_m")
+    OPTIONAL_ON_WIRE: ClassVar[tuple[str, ...]] = ("lockstep",)
 
     def _validate(self) -> None:
         if (self.pose_xyz_m is None) != (self.pose_rpy_rad is None):
@@ -297,11 +307,11 @@ class CameraImage(Message):
                    pose_xyz_m: tuple[float, float, float] | None = None,
                    pose_rpy_rad: tuple[float, float, float] | None = None,
                    velocity_mps: tuple[float, float, float] | None = None,
-                   mount_offset_m: tuple[float, float, float] | None = None) -> Self:
+                   mount_offset_m: tuple[float, float, float] | None = None, lockstep: bool = False) -> Self:
         """Wrap an (H, W, 3) uint8 BGR array (with the capture pose, when known)."""
         height, width = image_bgr.shape[:2]
         return cls(seq, stamp_ns, width, height, "bgr8", np.ascontiguousarray(image_bgr, np.uint8).tobytes(),
-                   hfov_deg, pitch_deg, pose_xyz_m, pose_rpy_rad, velocity_mps, mount_offset_m)
+                   hfov_deg, pitch_deg, pose_xyz_m, pose_rpy_rad, velocity_mps, mount_offset_m, lockstep)
 
     def to_array(self) -> np.ndarray:
         """The frame as a read-only (H, W, 3) uint8 BGR array (no copy)."""

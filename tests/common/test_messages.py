@@ -110,6 +110,18 @@ def test_v2_fields_are_checked() -> None:
         m.CameraImage.decode(msgpack.packb({**EXAMPLES[8].to_wire(), "pose_rpy_rad": None}))
 
 
+def test_a_frame_is_not_a_lockstep_one_unless_it_says_so() -> None:
+    """``lockstep`` may be left out (a payload from before it, or from a real camera): it reads as False; when
+    there, it is checked like any field."""
+    lockstep = m.CameraImage.from_array(5, 3_000, IMAGE, 70.0, 70.0, lockstep=True)
+    assert m.CameraImage.decode(lockstep.encode()).lockstep is True
+    wire = lockstep.to_wire()
+    del wire["lockstep"]
+    assert m.CameraImage.decode(msgpack.packb(wire)).lockstep is False
+    with pytest.raises(m.MessageError, match="lockstep"):
+        m.CameraImage.decode(msgpack.packb({**wire, "lockstep": 1}))
+
+
 def test_image_size_must_match_data() -> None:
     wire = EXAMPLES[0].to_wire()
     wire["width"] = 9
