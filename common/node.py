@@ -75,21 +75,26 @@ class Inbox:
     """Thread-safe mailbox fed by Zenoh callbacks.
 
     Ordinary subscriptions queue every sample (bounded); ``latest_only`` subscriptions keep just the newest sample,
-    like ``zenoh.handlers.RingChannel(1)``, so a slow consumer never works through a backlog of camera frames.
+    like ``zenoh.handlers.RingChannel(1)``, so a slow consumer never works through a backlog of camera frames, or the
+    newest ``keep`` of them, oldest first, for a consumer that reads each one and decides itself whether to skip it
+    (:meth:`newer_waiting` tells it whether a newer one is there).
     """
 
     def __init__(self, fifo_limit: int = 1000, before_first_get: Callable[[], None] | None = None) -> None:
         self._cond = threading.Condition()
         self._fifo: collections.deque[tuple[str, Any, int]] = collections.deque(maxlen=fifo_limit)
-        self._latest: dict[str, tuple[Any, int]] = {}
+        self._latest: dict[str, collections.deque[tuple[Any, int]]] = {}
         self._closed = False
         self._before_first_get = before_first_get
 
-    def put(self, name: str, sample: Any, latest_only: bool) -> None:
+    def put(self, name: str, sample: Any, latest_only: bool, keep: int = 1) -> None:
         arrived_ns = time.monotonic_ns()
         with self._cond:
             if latest_only:
-                self._latest[name] = (sample, arrived_ns)
+                held = self._latest.get(name)
+                if held is None:
+                    held = self._latest[name] = collections.deque(maxlen=keep)
+                held.append((sample, arrived_ns))
             else:
                 self._fifo.append((name, sample, arrived_ns))
             self._cond.notify()
@@ -114,11 +119,18 @@ class Inbox:
             if self._fifo:
                 name, sample, arrived_ns = self._fifo.popleft()
             elif self._latest:
-                name = next(iter(self._latest))
-                sample, arrived_ns = self._latest.pop(name)
+                name, held = next(iter(self._latest.items()))
+                sample, arrived_ns = held.popleft()
+                if not held:
+                    del self._latest[name]
             else:
                 return None
         return Received(name, str(sample.key_expr), sample.payload.to_bytes(), arrived_ns, source_of(sample))
+
+    def newer_waiting(self, name: str) -> bool:
+        """Whether the latest-only stream ``name`` holds a sample not yet taken."""
+        with self._cond:
+            return name in self._latest
 
 
 def source_of(sample: Any) -> str | None:
@@ -292,15 +304,16 @@ class Node:
         after_first_put = self._batch_transmit_threads if self._transmit is not None else None
         return Publisher(self.session, topic, self.vehicle_id, reliable, after_first_put)
 
-    def subscribe(self, topic: Topic, latest_only: bool = False, vehicle_id: str | None = None) -> str:
-        """Deliver ``topic`` into the inbox under the topic's name; returns that name."""
-        return self.subscribe_key(topic.name, topic.key(vehicle_id or self.vehicle_id), latest_only)
+    def subscribe(self, topic: Topic, latest_only: bool = False, vehicle_id: str | None = None, keep: int = 1) -> str:
+        """Deliver ``topic`` into the inbox under the topic's name (latest-only: the newest ``keep`` samples, see
+        :class:`Inbox`); returns that name."""
+        return self.subscribe_key(topic.name, topic.key(vehicle_id or self.vehicle_id), latest_only, keep)
 
-    def subscribe_key(self, name: str, key_expr: str, latest_only: bool = False) -> str:
+    def subscribe_key(self, name: str, key_expr: str, latest_only: bool = False, keep: int = 1) -> str:
         assert self.session is not None, "use Node as a context manager"
         inbox = self.inbox
         subscriber = self.session.declare_subscriber(
-            key_expr, lambda sample: inbox.put(name, sample, latest_only)
+            key_expr, lambda sample: inbox.put(name, sample, latest_only, keep)
         )
         self._subscribers.append(subscriber)
         return name

@@ -1,9 +1,11 @@
 """The detector service: camera frames in, line detections and directions out, over Zenoh.
 
 Subscribes:
-    mav/<id>/camera/image   CameraImage     latest only (a slow detector skips frames, it never works a backlog);
-                                            invalid frames and frames whose seq is not above the last one processed
-                                            (replays) are dropped and counted
+    mav/<id>/camera/image   CameraImage     the newest two held: a slow detector skips to the newest frame (it
+                                            never works a backlog), but never skips a lockstep frame, whose answer
+                                            camera_sim waits for with the next frame already sent; invalid frames
+                                            and frames whose seq is not above the last one processed (replays) are
+                                            dropped and counted
     mav/<id>/alive/*        liveliness      logged; a camera_sim that comes back (restarted) is a new stream, taken
                                             from its frame 0
 Publishes, once per processed frame, with that frame's ``frame_seq`` and ``stamp_ns``:
@@ -39,11 +41,14 @@ from services.detector.settings import DEFAULTS_FILE, DetectorSettings
 log = logging.getLogger(__name__)
 
 INBOX_TIMEOUT_S = 0.1  # how often the loop checks whether the node is stopping
+# Lockstep has two frames in flight (N+1 is sent before N is answered): when the loop is slow to come back for N,
+# N+1 is already there, and a newest-only inbox would have dropped N, stalling the simulation for its timeout.
+FRAMES_HELD = 2
 
 
 def run(node: Node, settings: DetectorSettings) -> int:
     """Process camera frames until the node stops; returns the exit code (0)."""
-    node.subscribe(topics.CAMERA_IMAGE, latest_only=True)
+    frames = node.subscribe(topics.CAMERA_IMAGE, latest_only=True, keep=FRAMES_HELD)
     alive = node.watch_services()
     line_publisher = node.publisher(topics.LINE)
     direction_publisher = node.publisher(topics.DIRECTION)
@@ -56,11 +61,13 @@ def run(node: Node, settings: DetectorSettings) -> int:
             if change is not None:
                 log.log(logging.INFO if change.up else logging.WARNING, "%s", change.describe())
             continue
-        if received is None or received.name != topics.CAMERA_IMAGE.name:
+        if received is None or received.name != frames:
             continue
         frame = node.decode_new(topics.CAMERA_IMAGE, received)
         if not isinstance(frame, CameraImage):
             continue  # invalid or a replay: already counted and logged by the node
+        if not frame.lockstep and node.inbox.newer_waiting(frames):
+            continue  # behind the camera: the newer frame is the one to answer
         result = detector.process(frame.to_array(), frame.seq, frame.stamp_ns,
                                   Capture.of(frame, detector.mount_offset_m))
         line_publisher.put(result.line_message(seq))

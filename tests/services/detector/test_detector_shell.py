@@ -34,9 +34,9 @@ class Harness:
     camera: Node
     thread: threading.Thread
 
-    def send(self, frame_seq: int, image: np.ndarray) -> None:
+    def send(self, frame_seq: int, image: np.ndarray, lockstep: bool = False) -> None:
         self.camera.publisher(topics.CAMERA_IMAGE).put(
-            CameraImage.from_array(frame_seq, frame_seq * FRAME_NS, image, 70.0, 70.0))
+            CameraImage.from_array(frame_seq, frame_seq * FRAME_NS, image, 70.0, 70.0, lockstep=lockstep))
 
     def answers(self, frame_seq: int, timeout_s: float = ANSWER_TIMEOUT_S) -> tuple[LineDetection, Direction]:
         """The LINE and DIRECTION messages for ``frame_seq`` (older answers are skipped)."""
@@ -121,6 +121,18 @@ def test_a_burst_is_worked_latest_first_without_a_backlog(harness: Harness) -> N
         harness.send(frame_seq, image_line(0, 0, 25))
     line, _ = harness.answers(last)  # the newest frame is always answered
     assert line.frame_seq == last
+
+
+def test_lockstep_frames_two_in_flight_are_each_answered_in_order(harness: Harness) -> None:
+    """At most two lockstep frames are in flight (camera_sim sends N+1 before N is answered, N+2 only once N is).
+    Sent in pairs back to back, the second is often there before the loop has looked at the first: neither may be
+    skipped (without the flag the first of a pair is dropped whenever the second is already there)."""
+    answered = []
+    for first in range(1, 41, 2):
+        harness.send(first, image_line(0, 0, 25), lockstep=True)
+        harness.send(first + 1, image_line(0, 0, 25), lockstep=True)
+        answered += [harness.answers(first)[0].frame_seq, harness.answers(first + 1)[0].frame_seq]
+    assert answered == list(range(1, 41))
 
 
 def test_an_invalid_frame_is_counted_and_the_detector_goes_on(harness: Harness) -> None:
