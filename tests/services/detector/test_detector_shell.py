@@ -7,7 +7,7 @@ import sys
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -33,28 +33,30 @@ class Harness:
     detector: Node
     camera: Node
     thread: threading.Thread
+    pending: dict[int, dict[type, LineDetection | Direction]] = field(default_factory=dict)  # by frame_seq
 
     def send(self, frame_seq: int, image: np.ndarray, lockstep: bool = False) -> None:
         self.camera.publisher(topics.CAMERA_IMAGE).put(
             CameraImage.from_array(frame_seq, frame_seq * FRAME_NS, image, 70.0, 70.0, lockstep=lockstep))
 
     def answers(self, frame_seq: int, timeout_s: float = ANSWER_TIMEOUT_S) -> tuple[LineDetection, Direction]:
-        """The LINE and DIRECTION messages for ``frame_seq`` (older answers are skipped)."""
-        line = direction = None
+        """The LINE and DIRECTION messages for ``frame_seq``: older answers are skipped, newer ones kept for later
+        (the two topics' relative order is not guaranteed: frame N's direction may come after N+1's line)."""
         deadline = time.monotonic() + timeout_s
-        while (line is None or direction is None) and (remaining := deadline - time.monotonic()) > 0:
+        while not self._both(frame_seq) and (remaining := deadline - time.monotonic()) > 0:
             received = self.camera.inbox.get(timeout_s=remaining)
             if received is None:
                 continue
             message = self.camera.decode(topics.BY_NAME[received.name], received)
-            if message is not None and message.frame_seq == frame_seq:
-                if isinstance(message, LineDetection):
-                    line = message
-                elif isinstance(message, Direction):
-                    direction = message
-        if line is None or direction is None:
+            if isinstance(message, (LineDetection, Direction)) and message.frame_seq >= frame_seq:
+                self.pending.setdefault(message.frame_seq, {})[type(message)] = message
+        if not self._both(frame_seq):
             raise AssertionError(f"no line and direction for frame {frame_seq} within {timeout_s} s")
-        return line, direction
+        answers = self.pending.pop(frame_seq)
+        return answers[LineDetection], answers[Direction]
+
+    def _both(self, frame_seq: int) -> bool:
+        return len(self.pending.get(frame_seq, {})) == 2
 
 
 @pytest.fixture
