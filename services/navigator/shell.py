@@ -1,13 +1,14 @@
 """The navigator's Zenoh shell: directions in, velocity commands (and one land request) out.
 
-Subscribes: ``direction`` (Direction, FIFO), ``line`` (LineDetection, FIFO, the latest one kept for the
-proportional policy and for remembering the side the line was last seen on); invalid messages and messages whose seq
-is not above the last one accepted on their topic (replays) are dropped and counted. Liveliness ``mav/<id>/alive/*``:
+Subscribes: ``direction`` (Direction, FIFO), ``line`` (LineDetection, FIFO, the last few kept: the path and
+proportional policies answer each Direction with its own frame's line); invalid messages and messages whose seq is
+not above the last one accepted on their topic (replays) are dropped and counted. Liveliness ``mav/<id>/alive/*``:
 logged; a detector that comes back (restarted) has its streams accepted from seq 0 again.
-Publishes: ``cmd_vel`` (VelocityCommand) once per Direction, as soon as it is decoded, with the Direction's
-``frame_seq`` and ``stamp_ns`` (with the proportional policy, as soon as both the Direction and the LineDetection of
-its frame are in, or ``line_wait_s`` after the Direction); ``request`` (FlightRequest LAND) once, when the control law
-asks to land.
+Publishes: ``cmd_vel`` (VelocityCommand) once per Direction, in frame order, with the Direction's ``frame_seq`` and
+``stamp_ns``: as soon as it is decoded (the paper policy), or as soon as both the Direction and the LineDetection of
+its frame are in (the path and proportional policies; without that line, once a newer frame's line shows it lost, or
+``line_wait_s`` after the Direction, with the newest older line); ``request`` (FlightRequest LAND) once, when the
+control law asks to land.
 
 While no Direction arrives (wall clock), the last command is repeated every 1 / ``repeat_rate_hz`` seconds with its
 own frame_seq, so camera_sim's realtime failsafe never fires; after ``silence_timeout_s`` the repetition is zero
@@ -23,6 +24,7 @@ See docs/navigator.md.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import logging
 import math
@@ -39,6 +41,8 @@ from services.navigator.settings import NavigatorSettings, Policy
 log = logging.getLogger(__name__)
 
 DEFAULTS = Path(__file__).resolve().parent / "default.yaml"
+# Lines kept for pairing: lockstep has two frames in flight, so frame N+1's line can come before N's Direction.
+LINES_KEPT = 8
 
 
 class NavigatorLoop:
@@ -50,14 +54,14 @@ class NavigatorLoop:
         self.cmd_pub = node.publisher(topics.CMD_VEL)
         self.request_pub = node.publisher(topics.REQUEST)
         self.repeat_period_s = 1.0 / settings.repeat_rate_hz
-        # The proportional policy steers by the line estimate of the same frame. Line and direction travel on two
-        # topics whose relative order is not guaranteed, so a Direction that arrives before its LineDetection waits
-        # for it (at most line_wait_s); answering with the previous frame's estimate instead would make a lockstep
-        # run depend on thread timing.
+        # The path and proportional policies steer by the line estimate of the same frame. Line and direction travel
+        # on two topics whose relative order is not guaranteed (frame N's Direction can come after N+1's line), so
+        # each Direction is answered with its own frame's line, and one whose line is not in yet waits for it (at
+        # most line_wait_s), the newer ones behind it: answering with another frame's estimate instead would make a
+        # lockstep run depend on thread timing. Lines come in frame order (one topic, one publisher).
         self.pair_with_line = settings.policy_kind in (Policy.PROPORTIONAL, Policy.PATH)
-        self.latest_line: LineDetection | None = None
-        self.waiting: Direction | None = None
-        self.waiting_deadline_s = math.inf
+        self.lines: collections.deque[LineDetection] = collections.deque(maxlen=LINES_KEPT)
+        self.waiting: collections.deque[tuple[Direction, float]] = collections.deque()  # with each one's deadline
         self.last_cmd: VelocityCommand | None = None
         self.last_direction_wall_s = 0.0
         self.next_repeat_wall_s = math.inf  # no repetition before the first Direction
@@ -66,22 +70,50 @@ class NavigatorLoop:
         self._request_seq = 0
 
     @property
+    def latest_line(self) -> LineDetection | None:
+        return self.lines[-1] if self.lines else None
+
+    @property
     def next_wake_s(self) -> float:
-        return min(self.next_repeat_wall_s, self.waiting_deadline_s)
+        return min(self.next_repeat_wall_s, self.waiting[0][1] if self.waiting else math.inf)
 
     def on_direction(self, direction: Direction, now_s: float) -> None:
-        if self.waiting is not None:
-            self._answer(self.waiting)  # its line never came; the newer direction must not wait behind it
-        line = self.latest_line
-        if self.pair_with_line and (line is None or line.frame_seq < direction.frame_seq):
-            self.waiting, self.waiting_deadline_s = direction, now_s + self.settings.line_wait_s
+        if not self.pair_with_line:
+            self._answer(direction, self.latest_line)
             return
-        self._answer(direction)
+        if self.waiting and direction.frame_seq <= self.waiting[-1][0].frame_seq:
+            self._answer_waiting()  # the frames start again (camera_sim restarted): the old ones' lines are gone
+        self.waiting.append((direction, now_s + self.settings.line_wait_s))
+        self._answer_paired()
 
     def on_line(self, line: LineDetection) -> None:
-        self.latest_line = line
-        if self.waiting is not None and line.frame_seq >= self.waiting.frame_seq:
-            self._answer(self.waiting)
+        if self.lines and line.frame_seq <= self.lines[-1].frame_seq:
+            self.lines.clear()  # the frames start again: the old stream's lines must not pair with the new one's
+        self.lines.append(line)
+        self._answer_paired()
+
+    def _answer_waiting(self) -> None:
+        while self.waiting:
+            direction = self.waiting.popleft()[0]
+            self._answer(direction, self._line_before(direction))
+
+    def _answer_paired(self) -> None:
+        """Answer the waiting Directions, oldest first, as far as their lines are in or known lost."""
+        while self.waiting:
+            direction = self.waiting[0][0]
+            own = self._line_of(direction)
+            newest = self.latest_line
+            if own is None and (newest is None or newest.frame_seq <= direction.frame_seq):
+                return  # its line may still come
+            self.waiting.popleft()
+            self._answer(direction, own if own is not None else self._line_before(direction))
+
+    def _line_of(self, direction: Direction) -> LineDetection | None:
+        return next((line for line in self.lines if line.frame_seq == direction.frame_seq), None)
+
+    def _line_before(self, direction: Direction) -> LineDetection | None:
+        """The newest line of an older frame than ``direction``'s (its own never came)."""
+        return next((line for line in reversed(self.lines) if line.frame_seq < direction.frame_seq), None)
 
     def on_detector_gone(self, now_s: float) -> None:
         """The detector died: hover now (zero velocity from the next repeat, which is due at once)."""
@@ -90,8 +122,10 @@ class NavigatorLoop:
             self.next_repeat_wall_s = now_s
 
     def on_timer(self, now_s: float) -> None:
-        if self.waiting is not None and now_s >= self.waiting_deadline_s:
-            self._answer(self.waiting)
+        while self.waiting and now_s >= self.waiting[0][1]:
+            direction = self.waiting.popleft()[0]
+            self._answer(direction, self._line_before(direction))  # its line never came: the newest older one
+            self._answer_paired()
         if self.last_cmd is not None and now_s >= self.next_repeat_wall_s:
             if now_s - self.last_direction_wall_s > self.settings.silence_timeout_s:
                 # The detector has gone quiet: hover rather than keep flying blind on an old command.
@@ -103,9 +137,8 @@ class NavigatorLoop:
             self._cmd_seq += 1
             self.next_repeat_wall_s = now_s + self.repeat_period_s
 
-    def _answer(self, direction: Direction) -> None:
-        self.waiting, self.waiting_deadline_s = None, math.inf
-        output = self.controller.update(direction, self.latest_line)
+    def _answer(self, direction: Direction, line: LineDetection | None) -> None:
+        output = self.controller.update(direction, line)
         self.last_cmd = VelocityCommand(self._cmd_seq, direction.frame_seq, direction.stamp_ns, output.vx_mps,
                                         output.vy_mps, 0.0, output.yaw_rate_rps)
         self.cmd_pub.put(self.last_cmd)  # first thing after the control law: this is the loop's hot path
