@@ -59,7 +59,7 @@ class SimSettings:
     seed: int = field(default=0, metadata={"help": "seed of every random draw of the simulator"})
     renderer: str = field(default="floor_warp", metadata={"help": "camera renderer: floor_warp or tiny"})
     render_process: bool = field(default=False, metadata={
-        "help": "render the camera in a process of its own (lockstep: frame N+1 renders while N is answered)"})
+        "help": "render the camera in a process of its own (its render does not hold this one's GIL)"})
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad setting; a world that does not load is one (TrackError)."""

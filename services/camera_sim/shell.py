@@ -22,10 +22,11 @@ Clocks (``clock``):
         for that one's delivery) and published when the wall clock reaches its stamp; commands that arrive before
         its computation act from that frame on. Failsafe: no cmd_vel for ``failsafe_s`` of wall time while
         following -> HOVER (logged once), back to FOLLOW when commands return.
-    lockstep: after publishing frame N, compute frame N+1 (physics with the last command, render) while the others
-        work on N, then wait for the cmd_vel with frame_seq N, up to ``lockstep_timeout_s``, before publishing N+1;
-        on timeout count a late frame (logged at most once a second) and, while following, HOVER (failsafe) until
-        a frame is answered again: a dead detector or navigator must not leave the vehicle flying on its last
+    lockstep: two frames in flight. Once frame N is out, compute frame N+1 (physics with the last command, render)
+        and publish it at once, then wait for the cmd_vel with frame_seq N, up to ``lockstep_timeout_s``, before
+        computing N+2; frames say ``lockstep`` so that the detector answers each one and never skips one for the
+        next. On timeout count a late frame (logged at most once a second) and, while following, HOVER (failsafe)
+        until a frame is answered again: a dead detector or navigator must not leave the vehicle flying on its last
         command. Either way the answer to frame N acts from frame N+1 on, as in realtime.
 
 Config keys (services/camera_sim/settings.py, defaults in default.yaml; env MAVLINE_CAMERA_SIM_<KEY>, CLI --key):
@@ -89,7 +90,8 @@ class SimShell:
         self.last_command: VelocityCommand | None = None
         self.published_seq: int | None = None  # the newest frame out
         self.last_command_wall_s = time.monotonic()
-        self.answered: VelocityCommand | None = None  # lockstep: the answer to the frame being waited for
+        # Lockstep: the answers that came for frames from the one being waited for to the newest out, by frame.
+        self.answers: dict[int, VelocityCommand] = {}
         self.awaited_seq: int | None = None
         self.failsafe = False
         self.late_frames = 0
@@ -133,8 +135,9 @@ class SimShell:
 
     def _on_command(self, command: VelocityCommand) -> None:
         if self.settings.clock == Clock.LOCKSTEP:
-            if command.frame_seq == self.awaited_seq:
-                self.answered = command
+            if (self.awaited_seq is not None and self.published_seq is not None
+                    and self.awaited_seq <= command.frame_seq <= self.published_seq):
+                self.answers.setdefault(command.frame_seq, command)  # a frame's first answer; repeats come later
             return  # other frames' commands (repeats, stragglers) must not change a deterministic run
         oldest = self.last_command.frame_seq if self.last_command is not None else 0
         if self.published_seq is None or not oldest <= command.frame_seq <= self.published_seq:
@@ -193,7 +196,8 @@ class SimShell:
         self.image_pub.put(CameraImage.from_array(frame.seq, frame.stamp_ns, frame.image_bgr, s.hfov_deg,
                                                   s.pitch_deg, pose_xyz_m=state.position, pose_rpy_rad=state.rpy,
                                                   velocity_mps=state.velocity,
-                                                  mount_offset_m=(0.0, 0.0, -s.camera_drop_m)))
+                                                  mount_offset_m=(0.0, 0.0, -s.camera_drop_m),
+                                                  lockstep=s.clock == Clock.LOCKSTEP))
         self.state_pub.put(to_message(frame.state, self.state_seq))
         self.state_seq += 1
         self.frames += 1
@@ -282,75 +286,49 @@ class SimShell:
             self._summary()
 
     def run_lockstep(self) -> None:
-        """Publish frame N, compute frame N+1 while the detector works on N, then wait for N's answer.
+        """Two frames in flight: publish frame N+1 as soon as it is computed (physics with N-1's answer, render),
+        before N is answered, then wait for N's answer, which N+2's physics needs.
 
         The answer to frame N therefore acts from frame N+1's capture on: the same one-frame command latency as the
-        realtime clock (where frame N+1 is computed as soon as N is out), and the render overlaps the rest of the
-        loop instead of waiting for it. With a render process, see :meth:`run_lockstep_pipelined`.
+        realtime clock. A frame's picture does not depend on its predecessor's answer, so nothing changes for the
+        flight, bit for bit, but the detector goes from N to N+1 at once instead of waiting for N's answer to come
+        round and N+1 to be computed (BENCHMARKS.md, issue 12). With a render process, each render is waited for:
+        there is nothing left for it to overlap, the next frame's physics needs the answer this one waits for.
         """
-        if self.renderer is not None:
-            self.run_lockstep_pipelined(self.renderer)
-            return
         sim = self.sim
-        frame = sim.advance_to_next_frame()
-        while self.node.running:
+        frame = self.next_frame()
+        self.publish(frame)
+        while self.node.running and not sim.flight_over:
             self.log_events()
-            self.awaited_seq, self.answered = frame.seq, None
+            answering = frame.seq
+            frame = self.next_frame()  # N+1, with N-1's answer: N's is not needed yet
             self.publish(frame)
             if sim.flight_over:
-                break  # nothing left to command: no need to wait for an answer
-            next_frame = sim.advance_to_next_frame()  # with the last command: N's answer is not needed yet
-            self.await_answer(frame.seq)
-            self._summary()
-            frame = next_frame
-        self.awaited_seq = None
-
-    def run_lockstep_pipelined(self, renderer: RenderProcess) -> None:
-        """The lockstep loop with the render in its own process: frame N+1 renders while N is published and
-        answered; N+2's physics runs (with N's answer) during that render and N+2 is queued behind it at once, so
-        the render process goes from one frame to the next without waiting for this one.
-
-        The simulation sees the same calls in the same order as in :meth:`run_lockstep` (physics to N+1, whatever
-        the wait for N's answer brings, N's answer set, physics to N+2, ...), so a flight is the same bit for bit;
-        only this process's work (physics, encoding, publishing, the inbox) now overlaps the render.
-        """
-        sim = self.sim
-        pending = sim.capture_frame()
-        frame = sim.frame_from(pending, renderer.render(pending))
-        pending = None if sim.flight_over else sim.capture_frame()  # frame 1's physics, with the first command
-        if pending is not None:
-            renderer.start(pending)
-        while self.node.running:
-            self.log_events()
-            self.awaited_seq, self.answered = frame.seq, None
-            self.publish(frame)
-            if pending is None:
-                break  # frame N ended the flight: nothing left to command
-            self.await_answer(frame.seq)
-            following = None
-            if not sim.flight_over and self.node.running:
-                following = sim.capture_frame()  # N+2's physics, with N's answer
-                renderer.start(following)
-            frame = sim.frame_from(pending, renderer.finish(pending))
-            pending = following
+                break  # N+1 ended the flight: nothing is left for N's answer to steer
+            self.await_answer(answering)
             self._summary()
         self.awaited_seq = None
+        self.answers.clear()
 
     def await_answer(self, seq: int) -> None:
         """Lockstep: handle the inbox until the cmd_vel answering frame ``seq`` comes (then set it as the command)
         or ``lockstep_timeout_s`` passes (then count a late frame and, while following, hover)."""
         sim, s = self.sim, self.settings
+        self.awaited_seq = seq
+        for older in [k for k in self.answers if k < seq]:
+            del self.answers[older]
         deadline = time.monotonic() + s.lockstep_timeout_s
-        while self.node.running and self.answered is None:
+        while self.node.running and seq not in self.answers:
             remaining = deadline - time.monotonic()
             if remaining <= 0.0:
                 break
             received = self.node.inbox.get(timeout_s=remaining)
             if received is not None:
                 self.handle(received)
-        if self.answered is not None:
-            sim.set_command(to_setpoint(self.answered))
-            self.last_command = self.answered
+        answer = self.answers.pop(seq, None)
+        if answer is not None:
+            sim.set_command(to_setpoint(answer))
+            self.last_command = answer
             if self.partners_back:
                 self._set_failsafe(False, f"frame {seq} answered")
         elif self.node.running:

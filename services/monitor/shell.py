@@ -159,7 +159,7 @@ class MonitorLoop:
             if not self.dry_run:
                 self._on_state(message, wall_ns)
         elif isinstance(message, CameraImage):
-            self.frames.add_frame(message.seq, wall_ns)
+            self.frames.add_frame(message.seq, wall_ns, message.lockstep)
             self.footage.add_frame(message.stamp_ns, wall_ns)
             if isinstance(self.run_end, DryRunEnd):
                 self.run_end.on_frame(self._wall_s(wall_ns))

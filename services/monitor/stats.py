@@ -192,7 +192,10 @@ class FrameRecord:
     direction: Direction | None = None
     cmd: VelocityCommand | None = None
     cmd_wall_ns: int | None = None
-    cmd_late: bool = False  # the first command came after a newer camera frame had already arrived
+    # The first command came after a newer camera frame had arrived than the clock's frames in flight allow: any
+    # newer one in realtime, one two newer in lockstep (which sends N+1 before N is answered).
+    cmd_late: bool = False
+    lockstep: bool = False  # the frame said so (CameraImage.lockstep)
     cut_off: bool = False  # still waiting for answers when the run ended: what is missing was not necessarily lost
 
     @property
@@ -238,10 +241,10 @@ class FrameLog:
             record = self._pending[frame_seq] = FrameRecord(frame_seq, wall_ns)
         return record
 
-    def add_frame(self, frame_seq: int, wall_ns: int) -> None:
+    def add_frame(self, frame_seq: int, wall_ns: int, lockstep: bool = False) -> None:
         record = self._record(frame_seq, wall_ns)
         if record is not None and record.camera_wall_ns is None:
-            record.camera_wall_ns = wall_ns
+            record.camera_wall_ns, record.lockstep = wall_ns, lockstep
         self.newest_frame_seq = frame_seq if self.newest_frame_seq is None else max(self.newest_frame_seq, frame_seq)
 
     def add_line(self, line: LineDetection, wall_ns: int) -> None:
@@ -258,7 +261,8 @@ class FrameLog:
         record = self._record(cmd.frame_seq, wall_ns)
         if record is not None and record.cmd is None:
             record.cmd, record.cmd_wall_ns = cmd, wall_ns
-            record.cmd_late = self.newest_frame_seq is not None and self.newest_frame_seq > cmd.frame_seq
+            in_flight = 2 if record.lockstep else 1
+            record.cmd_late = self.newest_frame_seq is not None and self.newest_frame_seq >= cmd.frame_seq + in_flight
 
     def pop_finished(self, now_wall_ns: int) -> list[FrameRecord]:
         """Records finished by ``now_wall_ns``, oldest frame first (a younger one waits behind an unfinished one)."""

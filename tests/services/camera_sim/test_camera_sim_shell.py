@@ -109,50 +109,58 @@ def test_lockstep_advances_only_as_frames_are_answered(navigator: Navigator, cap
     image, state = navigator.next_frame()
     assert image is not None and image.seq == 0 and image.stamp_ns == 0 and state.stamp_ns == 0
     assert (image.width, image.height, image.hfov_deg, image.pitch_deg) == (160, 120, 70.0, 70.0)
-    assert state.phase == Phase.TAKEOFF
+    assert state.phase == Phase.TAKEOFF and image.lockstep, "a lockstep frame says so (the detector never skips it)"
+    images[0] = image.to_array()
 
-    # Unanswered, nothing more comes; the answer to frame 0 releases frame 1.
-    assert navigator.next_frame(SILENCE_S) == (None, None), "frame 1 must wait for the answer to frame 0"
+    # Two frames in flight: frame 1 comes unanswered; frame 2 waits for the answer to frame 0.
+    image, state = navigator.next_frame()
+    assert image.seq == 1 and image.stamp_ns == 33_333_333
+    images[1] = image.to_array()
+    assert navigator.next_frame(SILENCE_S) == (None, None), "frame 2 must wait for the answer to frame 0"
     navigator.answer(0)
     commands[0] = VelocitySetpoint()
     image, state = navigator.next_frame()
-    assert image.seq == 1 and image.stamp_ns == 33_333_333
-    assert not late_frames(caplog), "frame 1 was released by the answer to frame 0, not by the lockstep timeout"
+    assert image.seq == 2 and not late_frames(caplog), "frame 2 was released by the answer to frame 0, not by the timeout"
+    images[2] = image.to_array()
     # An answer for another frame (such as a navigator's repeat for an old one) does not count.
     navigator.answer(0)
-    assert navigator.next_frame(SILENCE_S) == (None, None), "a stale cmd_vel must not release frame 2"
+    assert navigator.next_frame(SILENCE_S) == (None, None), "a stale cmd_vel must not release frame 3"
     navigator.answer(1)
     commands[1] = VelocitySetpoint()
 
-    # Fly: answer every frame; forward once following, one frame left unanswered, then a land request.
+    # Fly: on frame N, answer frame N - 1; forward once following, one frame left unanswered, then a land request.
+    states = {}
     late_seq = None
     while True:
         image, state = navigator.next_frame()
         assert image is not None, f"no frame after {navigator.states[-1]}"
         seq = image.seq
         images[seq] = image.to_array()
+        states[seq] = state
         if state.phase in (Phase.LANDED, Phase.CRASHED):
-            break
+            break  # the frame that ended the flight: camera_sim waits for no more answers
         assert seq < 400, f"still {state.phase} after {seq} frames"
-        if state.phase == Phase.FOLLOW and late_seq is None:
-            late_seq = seq + 20
-        if seq == late_seq:
+        answering = seq - 1
+        flown = states.get(answering, state)
+        if flown.phase == Phase.FOLLOW and late_seq is None:
+            late_seq = answering + 20
+        if answering == late_seq:
             t_late = time.monotonic()
             continue  # no answer: the simulator waits lockstep_timeout_s, then hovers until answered again
-        if late_seq is not None and seq == late_seq + 1:
-            assert time.monotonic() - t_late >= LOCKSTEP.lockstep_timeout_s * 0.9, "the timeout was waited out"
-        if late_seq is not None and seq == late_seq + 2:
+        if late_seq is not None and answering == late_seq + 1:
+            assert seq == late_seq + 2 and time.monotonic() - t_late >= LOCKSTEP.lockstep_timeout_s * 0.9, \
+                "the timeout was waited out before the frame after the late one's successor"
             assert state.phase == Phase.HOVER, f"the frame after a late one is flown in the failsafe hover: {state}"
-        if late_seq is not None and seq == late_seq + 40:
-            assert state.position[0] > 0.3, f"flew forward while following: {state.position}"
-            navigator.node.publisher(topics.REQUEST).put(FlightRequest(0, state.stamp_ns, Request.LAND, "test"))
-            land_after = seq
-            # The request is handled before the answer, so that both act from the next frame on.
+        if late_seq is not None and answering == late_seq + 40:
+            assert flown.position[0] > 0.3, f"flew forward while following: {flown}"
+            navigator.node.publisher(topics.REQUEST).put(FlightRequest(0, flown.stamp_ns, Request.LAND, "test"))
+            land_after = answering
+            # The request is handled before the answer, so that both act from the next frame computed on.
             wait_for(lambda: any("-> landing (requested: test)" in r.getMessage() for r in caplog.records),
                      "camera_sim to take the land request", FRAME_TIMEOUT_S)
-        vx = 0.4 if state.phase == Phase.FOLLOW else 0.0
-        navigator.answer(seq, vx=vx)
-        commands[seq] = VelocitySetpoint(vx_mps=vx)
+        vx = 0.4 if flown.phase == Phase.FOLLOW else 0.0
+        navigator.answer(answering, vx=vx)
+        commands[answering] = VelocitySetpoint(vx_mps=vx)
     # (No assertion on speed: other processes share the 2 cores; docs/camera_sim.md gives measured figures.)
     assert state.phase == Phase.LANDED, f"ended {state.phase}"
     assert [f"frame {late_seq} " in message for message in late_frames(caplog)] == [True], "the late frame was logged"

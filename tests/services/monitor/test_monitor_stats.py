@@ -229,6 +229,20 @@ def test_frame_log_joins_in_order_ages_out_and_ignores_repeats() -> None:
     assert metrics["latency_frame_to_cmd_ms_median"] == pytest.approx(12.0)
 
 
+def test_a_lockstep_frame_is_late_only_once_a_frame_two_newer_has_arrived() -> None:
+    """Lockstep sends frame N+1 before N is answered: N+1 before N's command is the protocol, N+2 is a lag."""
+    ms = 1_000_000
+    log = FrameLog()
+    for seq in range(3):
+        log.add_frame(seq, seq * ms, lockstep=True)
+    log.add_cmd(VelocityCommand(0, 0, 0, 0.2, 0.0, 0.0, 0.0), 3 * ms)  # frame 2 is there already: late
+    log.add_cmd(VelocityCommand(1, 1, FRAME_NS, 0.2, 0.0, 0.0, 0.0), 4 * ms)  # frame 2 only: on time
+    log.add_frame(3, 5 * ms, lockstep=True)
+    log.add_cmd(VelocityCommand(2, 2, 2 * FRAME_NS, 0.2, 0.0, 0.0, 0.0), 6 * ms)  # frame 3 only: on time
+    records = {r.frame_seq: r for r in log.pop_all(10 * ms)}
+    assert [records[seq].cmd_late for seq in (0, 1, 2)] == [True, False, False]
+
+
 # -- the run folder ---------------------------------------------------------------------------------------------
 def test_run_folder_files_and_columns(tmp_path: Path) -> None:
     folder = RunFolder(tmp_path / "run", ["camera", "state"], start_wall_ns=10 * NS)
