@@ -124,8 +124,8 @@ class Garbage:
             if rng.random() < 0.2:
                 del wire["v"]
             return _pack(wire)
-        if kind == "missing_field":
-            del wire[rng.choice(fields)]
+        if kind == "missing_field":  # a field a payload must have (one optional on the wire would still decode)
+            del wire[rng.choice([name for name in fields if name not in TEMPLATES[topic].OPTIONAL_ON_WIRE])]
             return _pack(wire)
         if kind == "wrong_type":
             name = rng.choice(fields)
