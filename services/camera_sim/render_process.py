@@ -13,7 +13,9 @@ either renderer).
 Two frames may be in flight: the buffer has two slots (frame seq % 2), and the child takes the next request from
 its socket as soon as it is done with one. So when the next frame's pose is sent before the current frame is
 finished, the child goes from one render to the next without waiting for the parent to be scheduled (on a busy
-2-core machine that wake-up alone can take milliseconds). The parent reads a slot before it asks for the frame that
+2-core machine that wake-up alone can take milliseconds). camera_sim's own loops no longer do that: each asks for a
+frame and waits for it (:meth:`RenderProcess.render`), since lockstep publishes each frame as soon as it is rendered
+and the next pose needs the answer that it then waits for (docs/camera_sim.md). The parent reads a slot before it asks for the frame that
 reuses it, so a slot is never written while it is read.
 
 Protocol: a Unix socket pair with ``multiprocessing.connection`` framing. The parent sends the track and settings

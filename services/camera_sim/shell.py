@@ -1,8 +1,9 @@
 """camera_sim's Zenoh shell: the simulated quadrotor and its onboard camera on the mavline network.
 
 Subscribes:
-    ``cmd_vel`` (VelocityCommand, FIFO): velocity set-points; in lockstep, the one whose ``frame_seq`` is N answers
-        frame N (others, such as the navigator's repeats for older frames, are ignored); in realtime, a command is
+    ``cmd_vel`` (VelocityCommand, FIFO): velocity set-points; in lockstep, the first one whose ``frame_seq`` is N
+        answers frame N (kept until N's turn when it comes early; others, such as the navigator's repeats for older
+        frames, are ignored); in realtime, a command is
         used only if it answers a frame between the last one answered and the newest one published. A ``seq`` not
         above the last accepted one (a replay) is dropped and counted as invalid.
     ``request`` (FlightRequest, FIFO): LAND -> LANDING -> LANDED.
