@@ -44,6 +44,9 @@ METADATA_NAME = "mavline"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 CHUNK_SIZE_BYTES = 4 * 1024 * 1024
 COMPRESSIONS = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none": None}
+# zstd's fastest level rather than its default 3: files 4 % larger, a lockstep flight about 10 % faster (BENCHMARKS.md,
+# issue 12). The loop uses both cores, and level 3's larger tables cost the other services more than its own CPU.
+ZSTD_LEVEL = 1
 
 
 class RecordingError(Exception):
@@ -98,6 +101,7 @@ class McapRecorder:
         # 4 MB chunks (the SDK's default is 1 MB, four 320x240 frames): the writer keeps an index entry per chunk
         # in memory for the summary, about 240 bytes each, so 1 MB chunks grew the monitor by ~60 bytes a frame.
         options = MCAPWriteOptions(compression=COMPRESSIONS[compression], compression_threads=0,
+                                   compression_level=ZSTD_LEVEL if compression == "zstd" else 0,
                                    chunk_size=CHUNK_SIZE_BYTES)
         try:
             self._writer = foxglove.open_mcap(path, allow_overwrite=True, context=self._context,
