@@ -71,6 +71,9 @@ class Received:
     source: str | None = None  # the publishing entity from the sample's source info ("<zid>/<eid>"), if it has one
 
 
+FIFO_LIMIT = 1000  # queued samples an Inbox holds by default; beyond it the oldest is dropped (and counted)
+
+
 class Inbox:
     """Thread-safe mailbox fed by Zenoh callbacks.
 
@@ -78,14 +81,30 @@ class Inbox:
     like ``zenoh.handlers.RingChannel(1)``, so a slow consumer never works through a backlog of camera frames, or the
     newest ``keep`` of them, oldest first, for a consumer that reads each one and decides itself whether to skip it
     (:meth:`newer_waiting` tells it whether a newer one is there).
+
+    A full queue drops its oldest sample for the new one; ``overflowed`` counts those per subscription name, so that a
+    consumer that fell behind can say what it lost.
     """
 
-    def __init__(self, fifo_limit: int = 1000, before_first_get: Callable[[], None] | None = None) -> None:
+    def __init__(self, fifo_limit: int = FIFO_LIMIT, before_first_get: Callable[[], None] | None = None) -> None:
         self._cond = threading.Condition()
         self._fifo: collections.deque[tuple[str, Any, int]] = collections.deque(maxlen=fifo_limit)
         self._latest: dict[str, collections.deque[tuple[Any, int]]] = {}
         self._closed = False
         self._before_first_get = before_first_get
+        self.overflowed: collections.Counter[str] = collections.Counter()
+
+    def set_fifo_limit(self, limit: int) -> None:
+        """Hold up to ``limit`` queued samples (keeps what is queued, up to the newest ``limit``)."""
+        if limit < 1:
+            raise ValueError(f"fifo_limit {limit}: must be >= 1")
+        with self._cond:
+            self._fifo = collections.deque(self._fifo, maxlen=limit)
+
+    def queued(self) -> int:
+        """How many ordinary (not latest-only) samples wait to be taken."""
+        with self._cond:
+            return len(self._fifo)
 
     def put(self, name: str, sample: Any, latest_only: bool, keep: int = 1) -> None:
         arrived_ns = time.monotonic_ns()
@@ -96,6 +115,8 @@ class Inbox:
                     held = self._latest[name] = collections.deque(maxlen=keep)
                 held.append((sample, arrived_ns))
             else:
+                if len(self._fifo) == self._fifo.maxlen:
+                    self.overflowed[self._fifo[0][0]] += 1
                 self._fifo.append((name, sample, arrived_ns))
             self._cond.notify()
 

@@ -42,7 +42,7 @@ from common.config import ConfigError
 from common.freshness import Presence, SequenceGuard
 from common.messages import (CameraImage, Direction, FlightRequest, LineDetection, Message, MessageError, MonitorStats,
                              Phase, Request, VehicleState, VelocityCommand)
-from common.node import InvalidCounter, Node, Publisher, Received, service_main
+from common.node import FIFO_LIMIT, InvalidCounter, Node, Publisher, Received, service_main
 from common.recording import McapRecorder
 from common.track import RouteFollower, Track, load_track, resolve_world
 from services.monitor.progress import bar
@@ -65,6 +65,7 @@ END_SETTLE_NS = 1_000_000_000
 ALIVE = "alive"
 MCAP_FILE = "flight.mcap"
 LAUNCH_FILE = "launch.json"
+INBOX_PER_VEHICLE = FIFO_LIMIT  # a fleet's monitor queues this many messages per vehicle
 
 
 class MonitorLoop:
@@ -301,6 +302,10 @@ class MonitorLoop:
         for record in self.frames.pop_all(wall_ns):
             self._on_frame_record(record)
         metrics = self.metrics(wall_ns)
+        if metrics["inbox_dropped"]:
+            log.warning("%sthe monitor fell behind and its inbox dropped %d message(s) (%s): the figures and the recording "
+                        "miss them", self._status_prefix, sum(metrics["inbox_dropped"].values()),
+                        ", ".join(f"{name} {count}" for name, count in sorted(metrics["inbox_dropped"].items())))
         if self.recorder is not None:
             recorded = self.recorder.close({"world": metrics["world"] or "", "started_utc": metrics["started_utc"],
                                             "dry_run": "true" if self.dry_run else "false"})
@@ -372,6 +377,7 @@ class MonitorLoop:
             "end_point_error_m": end_point_error_m(self.track.route_end_m, route.closed, self.flight.end_xy_m),
             "monitor_wall_time_s": (wall_ns - self.start_wall_ns) / NS_PER_S,
             "invalid": dict(self.invalid.counts),
+            "inbox_dropped": dict(self.node.inbox.overflowed),
             "land_requests": self.land_requests,
             "services_seen": sorted(self.services_seen),
         }
@@ -396,6 +402,7 @@ class MonitorLoop:
             **{key: flight[key] for key in DRY_RUN_FLIGHT_KEYS},
             "monitor_wall_time_s": (wall_ns - self.start_wall_ns) / NS_PER_S,
             "invalid": dict(self.invalid.counts),
+            "inbox_dropped": dict(self.node.inbox.overflowed),
             "services_seen": sorted(self.services_seen),
         }
 
@@ -474,6 +481,9 @@ def run_fleet(node: Node, settings: MonitorSettings, vehicle_ids: Sequence[str])
     for topic in topics.TOPICS:  # every vehicle's messages, told apart by the id in their key
         node.subscribe_key(topic.name, f"mav/*/{topic.suffix}")
     node.subscribe_liveliness(ALIVE, topics.alive_pattern("*"))
+    # Each vehicle as much room for a backlog as a single vehicle's monitor has: in lockstep the fleet runs as fast
+    # as its loops, and the monitor, not on their path, may fall behind for a while.
+    node.inbox.set_fifo_limit(INBOX_PER_VEHICLE * len(vehicle_ids))
     base = Path(settings.run_dir) if settings.run_dir else auto_run_dir(settings.out_dir, settings.world,
                                                                         datetime.now(timezone.utc))
     loops = {vehicle_id: MonitorLoop(node, dataclasses.replace(settings, run_dir=str(base / vehicle_id)), track,

@@ -57,3 +57,22 @@ def test_keep_two_holds_the_two_newest_oldest_first() -> None:
     assert taken(inbox) == [("frames", b"f2"), ("frames", b"f3")]
     assert not inbox.newer_waiting("frames")
     assert inbox.get(timeout_s=0.01) is None
+
+
+def test_a_full_queue_drops_its_oldest_and_counts_it_by_name() -> None:
+    inbox = Inbox(fifo_limit=3)
+    for name, text in (("state", "s0"), ("line", "l0"), ("state", "s1"), ("state", "s2"), ("cmd", "c0")):
+        inbox.put(name, sample(text), latest_only=False)
+    assert inbox.queued() == 3
+    assert inbox.overflowed == {"state": 1, "line": 1}
+    assert taken(inbox) == [("state", b"s1"), ("state", b"s2"), ("cmd", b"c0")]
+
+
+def test_a_larger_limit_keeps_what_is_queued_and_stops_the_drops() -> None:
+    inbox = Inbox(fifo_limit=2)
+    inbox.put("state", sample("s0"), latest_only=False)
+    inbox.set_fifo_limit(4)
+    for text in ("s1", "s2", "s3"):
+        inbox.put("state", sample(text), latest_only=False)
+    assert not inbox.overflowed
+    assert [payload for _, payload in taken(inbox)] == [b"s0", b"s1", b"s2", b"s3"]
