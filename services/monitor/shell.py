@@ -241,8 +241,10 @@ class MonitorLoop:
         self.folder.write_line(record)
 
     # -- once a second ------------------------------------------------------------------------------------------
-    def tick(self, wall_ns: int) -> None:
-        rates_hz, sim_rates_hz = self.rates.snapshot(wall_ns, self.sim_now_ns)
+    def tick(self, wall_ns: int, rates_at_ns: int | None = None) -> None:
+        """Once a second: the stats message, rates.csv and the status line; ``rates_at_ns``: the wall time the rates'
+        window ends at (see :func:`rates_clock`; default ``wall_ns``)."""
+        rates_hz, sim_rates_hz = self.rates.snapshot(wall_ns if rates_at_ns is None else rates_at_ns, self.sim_now_ns)
         self.stats_pub.put(MonitorStats(
             stamp_ns=self.sim_now_ns,
             rates_hz=rates_hz,
@@ -439,6 +441,13 @@ def settled(finish_due_ns: int | None, now_ns: int, received: Received | None) -
     return received is None or received.arrived_ns >= finish_due_ns
 
 
+def rates_clock(now_ns: int, last_arrived_ns: int, backlog: int) -> int:
+    """The wall time the once-a-second rates end at: now, unless messages wait in the inbox (the monitor is behind,
+    in lockstep or on a busy machine); then the arrival of the last message taken, so that the messages still queued,
+    which arrived before now, are not missing from the window and the rates are those of what has been counted."""
+    return min(now_ns, last_arrived_ns) if backlog else now_ns
+
+
 def run(node: Node, settings: MonitorSettings) -> int:
     if settings.vehicles is not None and tuple(settings.vehicles) != (node.vehicle_id,):
         return run_fleet(node, settings, settings.vehicles)
@@ -449,6 +458,7 @@ def run(node: Node, settings: MonitorSettings) -> int:
     node.subscribe_liveliness(ALIVE, topics.alive_pattern(node.vehicle_id))
     loop = MonitorLoop(node, settings, track, start_wall_ns)
     next_tick_ns = start_wall_ns + TICK_NS
+    last_arrived_ns = start_wall_ns
     try:
         while node.running:
             finish_due_ns = loop.finish_due_ns
@@ -457,8 +467,9 @@ def run(node: Node, settings: MonitorSettings) -> int:
             now_ns = time.monotonic_ns()
             if received is not None:
                 loop.on_received(received, received.arrived_ns)  # stamped in the callback: backlog-proof
+                last_arrived_ns = received.arrived_ns
             if now_ns >= next_tick_ns:
-                loop.tick(now_ns)
+                loop.tick(now_ns, rates_clock(now_ns, last_arrived_ns, node.inbox.queued()))
                 next_tick_ns += TICK_NS
                 if next_tick_ns <= now_ns:  # fell behind (a long stall): skip the missed ticks
                     next_tick_ns = now_ns + TICK_NS
@@ -504,6 +515,7 @@ def run_fleet(node: Node, settings: MonitorSettings, vehicle_ids: Sequence[str])
               for vehicle_id in loops if vehicle_id != node.vehicle_id]
     log.info("following %d vehicles (%s); fleet metrics in %s", len(loops), ", ".join(loops), base / "metrics.json")
     next_tick_ns = start_wall_ns + TICK_NS
+    last_arrived_ns = start_wall_ns
 
     def finish_fleet(now_ns: int) -> bool:
         for loop in loops.values():
@@ -523,12 +535,14 @@ def run_fleet(node: Node, settings: MonitorSettings, vehicle_ids: Sequence[str])
             received = node.inbox.get(timeout_s=max(0.0, (wake_ns - time.monotonic_ns()) / NS_PER_S))
             now_ns = time.monotonic_ns()
             if received is not None:
+                last_arrived_ns = received.arrived_ns
                 loop = loops.get(topics.vehicle_of(received.key) or "")
                 if loop is not None:  # another vehicle on the same network, not ours: ignored
                     loop.on_received(received, received.arrived_ns)
             if now_ns >= next_tick_ns:
+                rates_at_ns = rates_clock(now_ns, last_arrived_ns, node.inbox.queued())
                 for loop in loops.values():
-                    loop.tick(now_ns)
+                    loop.tick(now_ns, rates_at_ns)
                 next_tick_ns += TICK_NS
                 if next_tick_ns <= now_ns:
                     next_tick_ns = now_ns + TICK_NS
