@@ -305,8 +305,8 @@ class MonitorLoop:
             self._on_frame_record(record)
         metrics = self.metrics(wall_ns)
         if metrics["inbox_dropped"]:
-            log.warning("%sthe monitor fell behind and its inbox dropped %d message(s) (%s): the figures and the recording "
-                        "miss them", self._status_prefix, sum(metrics["inbox_dropped"].values()),
+            log.warning("%sthe monitor fell behind and its inbox dropped %d message(s) (%s): the figures and the "
+                        "recording miss them", self._status_prefix, sum(metrics["inbox_dropped"].values()),
                         ", ".join(f"{name} {count}" for name, count in sorted(metrics["inbox_dropped"].items())))
         if self.recorder is not None:
             recorded = self.recorder.close({"world": metrics["world"] or "", "started_utc": metrics["started_utc"],
