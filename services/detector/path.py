@@ -36,7 +36,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -200,6 +200,12 @@ class Branch:
     angle_rad: float
     length_m: float
     runs_out_of_view: bool
+    # How far off straight on the branch lies, over a longer base than ``angle_rad``: the bearing of its point
+    # STRAIGHT_CHORD_M along, seen from the way in STRAIGHT_BACK_M before the node, against the way in before that
+    # (None: not measured; ``angle_rad`` stands for it). Where two lines part at a narrow angle (a Y), the skeleton
+    # forks off the line's middle and bends into the fork, so the last few centimetres either side of the node
+    # point off the line by 15-25 degrees: a "straight" judged there took the branch (mix-s91363).
+    straight_off_rad: float | None = None
 
 
 @dataclass(frozen=True)
@@ -1196,8 +1202,9 @@ def trace(view: BirdsEye, graph: Graph, start: np.ndarray, start_direction: floa
             if chosen is None and len(ways) == 1:
                 chosen = ways[0]
             elif chosen is None and len(ways) >= 2:
+                branches = tuple(_branch(view, graph, c, at_start, incoming, params) for c, at_start in ways)
                 point = BranchingPoint(graph.nodes[exit_end].copy(), incoming,
-                                       tuple(_branch(view, graph, c, at_start, incoming, params) for c, at_start in ways))
+                                       _with_straight_offs(tail, graph, ways, branches))
                 pick = None if _straight_on_unseen(view, graph, exit_end, point, params) else choose(point)
                 branching.append((point, pick))
                 if pick is None:
@@ -1788,6 +1795,35 @@ def _branch(view: BirdsEye, graph: Graph, chain_index: int, at_start: bool, inco
     far_end = chain.end if at_start else chain.start
     out_of_view = far_end == FREE and _runs_out_of_view(view, points[-1], _heading(points, True, 0.1), 0.05)
     return Branch(direction, _wrap(direction - incoming), length, out_of_view)
+
+
+STRAIGHT_BACK_M = 0.15  # the way in is seen from this far before a branching point's node ...
+STRAIGHT_BASE_M = 0.2  # ... its direction taken over this much more of it ...
+STRAIGHT_CHORD_M = 0.25  # ... and each branch's point this far along it, for a branch within
+STRAIGHT_CANDIDATE_DEG = 60.0  # this of the way in at the node (a narrow Y's ways read up to 50 degrees off there)
+
+
+def _with_straight_offs(tail: np.ndarray, graph: Graph, ways: list[tuple[int, bool]],
+                        branches: tuple[Branch, ...]) -> tuple[Branch, ...]:
+    """``branches`` (the ways on from a node, in ``ways``' order) with ``straight_off_rad`` measured, where the way in
+    (``tail``, ending beside the node) is long enough; else as they are."""
+    back = tail[::-1]
+    along = arc_lengths(back)
+    if along[-1] < STRAIGHT_BACK_M + STRAIGHT_BASE_M:
+        return branches
+    seen_from = point_along(back, along, STRAIGHT_BACK_M)
+    way_in = seen_from - point_along(back, along, STRAIGHT_BACK_M + STRAIGHT_BASE_M)
+    way_in_rad = math.atan2(way_in[1], way_in[0])
+    measured = []
+    for (c, at_start), branch in zip(ways, branches):
+        if abs(branch.angle_rad) > math.radians(STRAIGHT_CANDIDATE_DEG):
+            measured.append(branch)  # it turns off or back: from a point behind the node, its chord may point ahead
+            continue
+        points = _oriented(graph.chains[c], at_start)
+        branch_along = arc_lengths(points)
+        chord = point_along(points, branch_along, min(STRAIGHT_CHORD_M, float(branch_along[-1]))) - seen_from
+        measured.append(replace(branch, straight_off_rad=_wrap(math.atan2(chord[1], chord[0]) - way_in_rad)))
+    return tuple(measured)
 
 
 BRIDGE_FAN_DEG = 25.0  # across a gap the paint is looked for this far either side of the way there

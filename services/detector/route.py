@@ -11,7 +11,10 @@ the frames' capture poses) and the branching points it has met. Each frame it
 2. at a branching point takes the branch the route plan names next (``left``, ``straight`` or ``right``, one entry
    per branching point in the order met; with none left: straight where there is a straight branch, else the
    left-most), once the point is well inside the view; a branching point is counted once: it is kept in the
-   odometry frame with its incoming direction and the direction taken, and recognised in the next frames;
+   odometry frame with its incoming direction and the direction taken, and recognised in the next frames; the
+   choice holds while it is known: a trace from memory that goes on from it along a branch not taken, or ends at
+   it, gives way to one started further along the memory (a frame's graph may lack the fork: dashes, a stem cut by
+   the view's border);
 3. joins what the camera does not see to what it does: the remembered path from under the vehicle to where this
    frame's trace starts (braking tilts the view forward), and beyond the trace's end where the trace runs out of view
    (a hairpin's continuation), as long as the camera does not see bare floor there; a frame without any trace is
@@ -87,6 +90,7 @@ class Junction:
     choice: str
     number: int
     seen_ns: int
+    others_rad: tuple[float, ...] = ()  # the branches not taken (rad, odometry frame)
 
 
 @dataclass(frozen=True)
@@ -200,7 +204,11 @@ class BranchChooser:
             if (vector_length(junction.position - position) <= params.match_m
                     and abs(_wrap(junction.incoming_rad - incoming)) <= math.radians(params.match_deg)):
                 junction.seen_ns = stamp_ns
-                junction.position = 0.5 * (junction.position + position)  # follows small odometry drift
+                if vector_length(junction.position - position) <= JUNCTION_DRIFT_M:
+                    junction.position = 0.5 * (junction.position + position)  # follows small odometry drift
+                # (Further off it is another node of the same place: in dashed paint, one along a branch, which a
+                # trace that missed this frame's fork may reach. Moving the junction there would make that branch
+                # pass for the chosen way: ``leaves_against_a_choice``.)
                 return _closest(point, junction.chosen_rad - frame.yaw)
         # Decided only once every branch can be seen for min_branch_m (beyond the skeleton's trim at the border):
         # until then the trace goes on along the branch the choice would take now, without using up the plan.
@@ -210,8 +218,9 @@ class BranchChooser:
             return self._pick(point, peek=True)[0]
         index, choice = self._pick(point)
         self.count += 1
+        others = tuple(_wrap(branch.direction_rad + frame.yaw) for i, branch in enumerate(point.branches) if i != index)
         self.junctions.append(Junction(position, incoming, _wrap(point.branches[index].direction_rad + frame.yaw),
-                                       choice, self.count, stamp_ns))
+                                       choice, self.count, stamp_ns, others))
         decisions.append(Decision(choice, (float(point.position[0]), float(point.position[1])), self.count))
         return index
 
@@ -219,8 +228,10 @@ class BranchChooser:
         angles = [branch.angle_rad for branch in point.branches]
         log.debug("branching point at %s: branch angles %s deg", point.position.round(2),
                   [round(math.degrees(a)) for a in angles])
-        straightest = min(range(len(angles)), key=lambda i: abs(angles[i]))
-        has_straight = abs(angles[straightest]) <= math.radians(self.params.straight_deg)
+        offs = [branch.angle_rad if branch.straight_off_rad is None else branch.straight_off_rad
+                for branch in point.branches]
+        straightest = min(range(len(offs)), key=lambda i: abs(offs[i]))
+        has_straight = abs(offs[straightest]) <= math.radians(self.params.straight_deg)
         leftmost = max(range(len(angles)), key=lambda i: angles[i])
         rightmost = min(range(len(angles)), key=lambda i: angles[i])
         plan = self.params.route_plan
@@ -233,13 +244,54 @@ class BranchChooser:
                 return rightmost, "right"
             if not has_straight and not peek:
                 log.warning("branching point %d: the route plan says straight; the straightest branch is %.0f deg "
-                            "off", self.count + 1, math.degrees(angles[straightest]))
+                            "off", self.count + 1, math.degrees(offs[straightest]))
             return straightest, "straight"
         if not self._said_default and not peek:
             self._said_default = True
             log.info("branching point %d: %s: straight where a branch goes straight on, else the left-most",
                      self.count + 1, "no route plan" if not plan else "the route plan is used up")
         return (straightest, "straight") if has_straight else (leftmost, "left")
+
+    def leaves_against_a_choice(self, points: np.ndarray, frame: Frame2D) -> bool:
+        """Whether the polyline ``points`` (floor frame, from the vehicle forward) passes a known branching point and
+        goes on along a branch not taken there. In dashed paint a fork may be missing from a frame's graph (its
+        straight way a stub pruned as a spur, the way on across a gap joined from the other branch), and a trace
+        that meets no branching point there follows whichever branch the graph leads it along. Where the path goes
+        is told by the bearing, from the point, of the path a little beyond it (a node's place and a short stretch's
+        heading jitter by several degrees)."""
+        if len(points) < 2:
+            return False
+        along = arc_lengths(points)
+        for junction in self.junctions:
+            if not junction.others_rad:
+                continue
+            position = frame.to_floor(junction.position)[0]
+            i, t, _, distance = project(points, position)
+            if distance > JUNCTION_PASS_M:
+                continue
+            station = along[i] + t * (along[i + 1] - along[i])
+            if along[-1] - station < BEYOND_MIN_M:
+                continue  # too little of the way beyond it to tell
+            delta = point_along(points, along, min(station + BEYOND_M, along[-1])) - position
+            bearing = math.atan2(delta[1], delta[0]) + frame.yaw
+            off_chosen = abs(_wrap(bearing - junction.chosen_rad))
+            off_other = min(abs(_wrap(bearing - other)) for other in junction.others_rad)
+            if off_other + math.radians(BEARING_MARGIN_DEG) < off_chosen:
+                return True
+        return False
+
+    def known_near(self, point: np.ndarray, frame: Frame2D) -> bool:
+        """Whether a known branching point lies within JUNCTION_PASS_M of ``point`` (floor frame). A trace that says
+        the paint ends there lost the way on (a T's stem cut by the view's near border is no fork in the graph)."""
+        position = frame.to_world(point)[0]
+        return any(vector_length(junction.position - position) <= JUNCTION_PASS_M for junction in self.junctions)
+
+
+JUNCTION_DRIFT_M = 0.05  # a known branching point follows a match this near (a node's place jitters by 1-3 cm)
+JUNCTION_PASS_M = 0.15  # a path this near a known branching point passes it (a trace may start on a branch beside it)
+BEYOND_M = 0.25  # where a path goes from a branching point: its bearing there from the point this far beyond
+BEYOND_MIN_M = 0.1  # ... told when at least this much of the path is left beyond the point
+BEARING_MARGIN_DEG = 10.0  # nearer a branch not taken than the chosen one by this: the path goes along that branch
 
 
 def _closest(point: BranchingPoint, direction_rad: float) -> int:
@@ -311,7 +363,8 @@ class RouteTracker:
         def choose(point: BranchingPoint) -> int | None:
             return self.chooser.choose(point, frame, view, stamp_ns, decisions)
 
-        traced = self._trace_from_memory(view, graph, remembered, choose, width) if remembered is not None else None
+        traced = (self._trace_from_memory(view, graph, remembered, choose, width, frame) if remembered is not None
+                  else None)
         if traced is None and remembered is None:
             traced = trace(view, graph, origin, 0.0, _wide(self.path_params), choose, width)
         if traced is None:
@@ -336,7 +389,8 @@ class RouteTracker:
         return RouteResult(published, end, True, decisions[-1] if decisions else None)
 
     # -------------------------------------------------------------------------------------------------------------
-    def _trace_from_memory(self, view, graph, remembered: np.ndarray, choose, width: float | None) -> Trace | None:
+    def _trace_from_memory(self, view, graph, remembered: np.ndarray, choose, width: float | None,
+                           frame: Frame2D) -> Trace | None:
         """Trace from the first remembered point from under the vehicle on that has paint in view nearby (and
         whose trace does not end where the memory goes on over seen paint, if a point further on has one)."""
         i, t, nearest, _ = project(remembered, np.zeros(2))
@@ -350,7 +404,8 @@ class RouteTracker:
         # A trace that says the paint ends where the remembered path goes on over paint the camera sees, and that
         # the memory does not take on past its end (as it does past a fold it knew: ``_join``), started wrong (at a
         # fold's vertex the way along the memory points across the stripe; at a T under a vehicle braking over it,
-        # on the bar): it is kept only if no station further on gives a trace that goes on.
+        # on the bar): it is kept only if no station further on gives a trace that goes on. So is one that ends at
+        # a known branching point (its stem cut by the view's near border, a T is no fork in the graph).
         disputed = None
         for k in range(0, len(stations)):
             start = stations[k]
@@ -362,9 +417,16 @@ class RouteTracker:
                 entry = found.points[0]  # where the trace meets the paint
                 if k > 0:
                     found.points = np.concatenate([ahead_until(ahead, start), found.points])
+            # A choice made holds, also just behind the vehicle (the remembered path there goes through it): a
+            # station further on may start past a fork this frame's graph lacks.
+            if found is not None and self.chooser.leaves_against_a_choice(
+                    np.concatenate([remembered[:i + 1], found.points]), frame):
+                found = None
+            if found is not None:
                 if disputed is None:
-                    if not (_ends_against_memory(view, found, ahead, start, entry)
-                            and self._join(view, found, remembered)[1] == "end"):
+                    if not ((_ends_against_memory(view, found, ahead, start, entry)
+                             and self._join(view, found, remembered)[1] == "end")
+                            or (found.end == "end" and self.chooser.known_near(found.points[-1], frame))):
                         return found
                     disputed = found
                 elif found.end != "end":

@@ -135,3 +135,19 @@ def test_a_trace_at_a_junction_with_no_way_on_ends() -> None:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, previous)
     assert len(frames) == 660 and all(len(path) >= 2 for path, _, _ in frames[640:]), "a frame without a path"
+
+
+def test_a_choice_made_at_a_dashed_fork_holds_when_a_frame_lacks_the_fork() -> None:
+    # mix-s91358, a dashed Y (29 degrees) taken straight: after the decision some frames' graphs lacked the fork (the
+    # straight way a stub, the way on across the gap joined from the branch), and their traces went up the branch,
+    # 0.30-0.37 m to the left at the path's far end on 12 of the next 29 frames; the vehicle then flew the branch.
+    frames = replay("mix-s91358-v0.5-f900.npz")
+    decided = [i for i, (_, _, choice) in enumerate(frames) if choice]
+    assert [frames[i][2] for i in decided] == ["straight"], "the fork is decided once, straight (its plan)"
+    # Up to window frame 79 the inputs are those of the vehicle still flying straight (its yaw within 10 degrees).
+    left = {i: round(float(path[-1][1]), 2) for i, (path, _, _) in enumerate(frames[decided[0]:80], start=decided[0])
+            if len(path) and path[-1][1] > BRANCH_SIDE_M}
+    assert not left, f"frames whose path ends on the branch (its far end's left offset, m): {left}"
+
+
+BRANCH_SIDE_M = 0.15  # the straight way's far end stays within 0.13 m of the vehicle's axis; the branch's is 0.30 m out

@@ -444,3 +444,24 @@ def test_a_decided_t_stays_decided_when_braking_hides_its_stem(scene_of) -> None
         assert results[k].route.end == "open", f"frame {k}: {results[k].route.end}"
         tail = paths[k][paths[k][:, 1] > 0.15]
         assert len(tail) >= 3 and np.all(distances(tail, [[0.0, 0.0], [0.0, 2.0]]) <= ON_PAINT_M), f"frame {k}"
+
+
+@pytest.mark.parametrize("spread_deg, width_m, dash_m", [(36.0, 0.05, (0.28, 0.15)), (29.0, 0.085, (0.4, 0.2)),
+                                                         (30.0, 0.05, None)])
+def test_a_narrow_y_is_flown_straight_when_the_plan_says_straight(scene_of, spread_deg: float, width_m: float,
+                                                                  dash_m) -> None:
+    # Where a branch parts from the line at a narrow angle the skeleton forks off the line's middle, and the few
+    # centimetres either side of the node point 15-25 degrees off the line: judged there, "straight" was the branch
+    # (mix-s91363: a dashed 5 cm line, a Y of 36 degrees). Over a longer base the line's own way is straight on.
+    fork = np.array([0.3, 0.0])
+    angle = -math.radians(spread_deg)
+    branch_end = (fork + 1.3 * np.array([math.cos(angle), math.sin(angle)])).tolist()
+    scene = scene_of(line([[-3.0, 0.0], [3.0, 0.0]], width_m, dash_m=dash_m),
+                     line([fork.tolist(), branch_end], width_m, role="marking", dash_m=dash_m))
+    results, paths = fly(scene, along((-0.6, 0.0), 0.0, 12), plan=("straight",))
+    decided = [r.decision.choice for r in results if r.decision is not None]
+    assert decided == ["straight"]
+    # Beyond where the two stripes overlap (their width over the sine of the spread: up to 0.18 m here) the path is
+    # on the line; the branch is 0.2-0.4 m to the right there.
+    tail = paths[-1][paths[-1][:, 0] > fork[0] + 0.3]
+    assert len(tail) >= 3 and np.all(np.abs(tail[:, 1]) <= 0.03), f"the path's far end at {paths[-1][-1].round(2)}"
