@@ -151,3 +151,18 @@ def test_a_choice_made_at_a_dashed_fork_holds_when_a_frame_lacks_the_fork() -> N
 
 
 BRANCH_SIDE_M = 0.15  # the straight way's far end stays within 0.13 m of the vehicle's axis; the branch's is 0.30 m out
+
+
+def test_a_decided_dashed_t_stays_a_turn_when_the_view_cuts_its_stem() -> None:
+    # mix-s91361, a dashed T turned left (the window's plan is what was left of the track's): braking over it, its
+    # stem cut by the view's near border, the T was no fork in the graph, and the trace up the stem ended at the bar:
+    # `end` on window frames 40-61, the memory of the turn overwritten, and the vehicle landed at the T.
+    frames = replay("mix-s91361-v0.5-f420.npz")
+    assert [choice for _, _, choice in frames if choice] == ["left"]
+    # Up to window frame 64 the inputs are those of the vehicle arriving over the T (it then hovered and landed).
+    for i, (path, end, _) in enumerate(frames[16:65], start=16):
+        assert end != "end" and len(path) >= 2, f"frame {i}: {end}"
+        assert path[-1][1] > TURNED_LEFT_M, f"frame {i}: the path's far end at {path[-1].round(2)}, not along the bar"
+
+
+TURNED_LEFT_M = 0.2  # the bar's left arm: the path's far end 0.4-0.6 m to the left; straight on, within 0.1 m
