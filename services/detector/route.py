@@ -218,7 +218,11 @@ class BranchChooser:
             return self._pick(point, peek=True)[0]
         index, choice = self._pick(point)
         self.count += 1
-        others = tuple(_wrap(branch.direction_rad + frame.yaw) for i, branch in enumerate(point.branches) if i != index)
+        # The ways not taken that a later trace could follow on by mistake, a fork's (a dashed Y's branch): not one
+        # that turns off (a T's arms are never traced into from its stem unasked) or back (a hairpin's other leg,
+        # where its vertex reads as a branching point, at up to -108 degrees: rounding it is no going against it).
+        others = tuple(_wrap(branch.direction_rad + frame.yaw) for i, branch in enumerate(point.branches)
+                       if i != index and abs(branch.angle_rad) <= math.radians(ONWARD_MAX_DEG))
         self.junctions.append(Junction(position, incoming, _wrap(point.branches[index].direction_rad + frame.yaw),
                                        choice, self.count, stamp_ns, others))
         decisions.append(Decision(choice, (float(point.position[0]), float(point.position[1])), self.count))
@@ -287,6 +291,7 @@ class BranchChooser:
         return any(vector_length(junction.position - position) <= JUNCTION_PASS_M for junction in self.junctions)
 
 
+ONWARD_MAX_DEG = 75.0  # a way not taken that turns off further than this is not held against the choice
 JUNCTION_DRIFT_M = 0.05  # a known branching point follows a match this near (a node's place jitters by 1-3 cm)
 JUNCTION_PASS_M = 0.15  # a path this near a known branching point passes it (a trace may start on a branch beside it)
 BEYOND_M = 0.25  # where a path goes from a branching point: its bearing there from the point this far beyond
