@@ -263,12 +263,11 @@ class BranchChooser:
         that meets no branching point there follows whichever branch the graph leads it along. Where the path goes
         is told by the bearing, from the point, of the path a little beyond it (a node's place and a short stretch's
         heading jitter by several degrees)."""
-        if len(points) < 2:
-            return False
+        forks = [junction for junction in self.junctions if junction.others_rad]
+        if not forks or len(points) < 2:
+            return False  # most frames: no fork is known
         along = arc_lengths(points)
-        for junction in self.junctions:
-            if not junction.others_rad:
-                continue
+        for junction in forks:
             position = frame.to_floor(junction.position)[0]
             i, t, _, distance = project(points, position)
             if distance > JUNCTION_PASS_M:
