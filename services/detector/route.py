@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.detector.floor import BirdsEye, CapturePose
-from services.detector.path import (BranchingPoint, FoldCues, PathParams, Trace, arc_lengths, build_graph,
+from services.detector.path import (Branch, BranchingPoint, FoldCues, PathParams, Trace, arc_lengths, build_graph,
                                     fold_vertices, lower_quartile, norms, point_along, row_dots, step_vectors,
                                     trace, unfold, vector_length)
 
@@ -88,9 +88,10 @@ class Junction:
     incoming_rad: float
     chosen_rad: float
     choice: str
-    number: int
+    number: int  # 0: no choice (a false branching point of dashed paint)
     seen_ns: int
     others_rad: tuple[float, ...] = ()  # the branches not taken (rad, odometry frame)
+    travelled_m: float | None = None  # how far the vehicle had flown when it was decided (None without odometry)
 
 
 @dataclass(frozen=True)
@@ -184,19 +185,35 @@ class BranchChooser:
         self.count = 0
         self._plan_used = 0
         self._said_default = False
+        self._travelled_m: float | None = None  # the vehicle's flown distance by odometry (None without it)
+        self._last_origin: np.ndarray | None = None
 
     def reset(self) -> None:
         self.junctions.clear()
         self.count = 0
         self._plan_used = 0
+        self._travelled_m = None
+        self._last_origin = None
+
+    def move_to(self, frame: Frame2D, has_odometry: bool) -> None:
+        """Counts the distance flown (once a frame): a branching point met again soon is the same place."""
+        if not has_odometry:
+            self._travelled_m = self._last_origin = None
+            return
+        if self._last_origin is not None and self._travelled_m is not None:
+            self._travelled_m += vector_length(frame.origin - self._last_origin)
+        else:
+            self._travelled_m = 0.0
+        self._last_origin = frame.origin.copy()
 
     def forget_old(self, stamp_ns: int) -> None:
         limit = round(self.params.forget_s * NS_PER_S)
         self.junctions = [j for j in self.junctions if 0 <= stamp_ns - j.seen_ns <= limit]
 
     def choose(self, point: BranchingPoint, frame: Frame2D, view: BirdsEye, stamp_ns: int,
-               decisions: list[Decision]) -> int | None:
-        """The branch to take at ``point`` (floor frame), or None while it cannot be decided yet."""
+               decisions: list[Decision], came: np.ndarray | None = None, width_m: float | None = None) -> int | None:
+        """The branch to take at ``point`` (floor frame), or None while it cannot be decided yet. ``came``: the path
+        flown to it (floor frame), if known; ``width_m``: the line's width, if known."""
         params = self.params
         position = frame.to_world(point.position)[0]
         incoming = _wrap(point.incoming_rad + frame.yaw)
@@ -210,34 +227,52 @@ class BranchChooser:
                 # trace that missed this frame's fork may reach. Moving the junction there would make that branch
                 # pass for the chosen way: ``leaves_against_a_choice``.)
                 return _closest(point, junction.chosen_rad - frame.yaw)
+        # In dashed paint a junction that parts slowly (a Y whose branch curves away) splits into several nodes a
+        # few centimetres apart, and a trace may come to the next one from the other branch (its incoming direction
+        # tens of degrees off). Met before the vehicle could have flown round back to it (a loop back across its
+        # own approach is some 4 m), it is the same place: its choice holds and no plan entry is used up. (Not
+        # so near a false branching point: a real fork may come right after one.)
+        if self._travelled_m is not None:
+            for junction in self.junctions:
+                if (junction.number > 0 and junction.travelled_m is not None
+                        and self._travelled_m - junction.travelled_m <= SAME_PLACE_FLOWN_M
+                        and vector_length(junction.position - position) <= JUNCTION_PASS_M):
+                    junction.seen_ns = stamp_ns
+                    return _closest(point, junction.chosen_rad - frame.yaw)
+        ways = _ways_on(point, came, width_m)
+        # A false branching point of dashed paint is no choice: it takes the default's way and uses up no plan
+        # entry, but is remembered like a choice (so that its way holds in the following frames).
+        real = _offers_a_choice(point, ways)
         # Decided only once every branch can be seen for min_branch_m (beyond the skeleton's trim at the border):
         # until then the trace goes on along the branch the choice would take now, without using up the plan.
         margin_cells = int(round((params.decide_margin_m + params.min_branch_m) / view.cell_m))
         if (not view.seen_at(point.position[None, :], margin_cells)[0]
                 or any(b.runs_out_of_view and b.length_m < params.min_branch_m for b in point.branches)):
-            return self._pick(point, peek=True)[0]
-        index, choice = self._pick(point)
-        self.count += 1
+            return (self._pick(point, ways, peek=True) if real else self._default(point, ways))[0]
+        index, choice = self._pick(point, ways) if real else self._default(point, ways)
+        if real:
+            self.count += 1
         # The ways not taken that a later trace could follow on by mistake, a fork's (a dashed Y's branch): not one
         # that turns off (a T's arms are never traced into from its stem unasked) or back (a hairpin's other leg,
         # where its vertex reads as a branching point, at up to -108 degrees: rounding it is no going against it).
         others = tuple(_wrap(branch.direction_rad + frame.yaw) for i, branch in enumerate(point.branches)
                        if i != index and abs(branch.angle_rad) <= math.radians(ONWARD_MAX_DEG))
         self.junctions.append(Junction(position, incoming, _wrap(point.branches[index].direction_rad + frame.yaw),
-                                       choice, self.count, stamp_ns, others))
-        decisions.append(Decision(choice, (float(point.position[0]), float(point.position[1])), self.count))
+                                       choice, self.count if real else 0, stamp_ns, others, self._travelled_m))
+        if real:
+            decisions.append(Decision(choice, (float(point.position[0]), float(point.position[1])), self.count))
         return index
 
-    def _pick(self, point: BranchingPoint, peek: bool = False) -> tuple[int, str]:
+    def _pick(self, point: BranchingPoint, ways: list[int], peek: bool = False) -> tuple[int, str]:
+        """The way to take among ``ways`` (indices into ``point.branches``) and the choice it is."""
         angles = [branch.angle_rad for branch in point.branches]
         log.debug("branching point at %s: branch angles %s deg", point.position.round(2),
                   [round(math.degrees(a)) for a in angles])
-        offs = [branch.angle_rad if branch.straight_off_rad is None else branch.straight_off_rad
-                for branch in point.branches]
-        straightest = min(range(len(offs)), key=lambda i: abs(offs[i]))
+        offs = [_straight_off(branch) for branch in point.branches]
+        straightest = min(ways, key=lambda i: abs(offs[i]))
         has_straight = abs(offs[straightest]) <= math.radians(self.params.straight_deg)
-        leftmost = max(range(len(angles)), key=lambda i: angles[i])
-        rightmost = min(range(len(angles)), key=lambda i: angles[i])
+        leftmost = max(ways, key=lambda i: angles[i])
+        rightmost = min(ways, key=lambda i: angles[i])
         plan = self.params.route_plan
         if self._plan_used < len(plan):
             wanted = plan[self._plan_used]
@@ -254,7 +289,14 @@ class BranchChooser:
             self._said_default = True
             log.info("branching point %d: %s: straight where a branch goes straight on, else the left-most",
                      self.count + 1, "no route plan" if not plan else "the route plan is used up")
-        return (straightest, "straight") if has_straight else (leftmost, "left")
+        return self._default(point, ways)
+
+    def _default(self, point: BranchingPoint, ways: list[int]) -> tuple[int, str]:
+        """Without a plan: straight where a way goes straight on, else the left-most."""
+        straightest = min(ways, key=lambda i: abs(_straight_off(point.branches[i])))
+        if abs(_straight_off(point.branches[straightest])) <= math.radians(self.params.straight_deg):
+            return straightest, "straight"
+        return max(ways, key=lambda i: point.branches[i].angle_rad), "left"
 
     def leaves_against_a_choice(self, points: np.ndarray, frame: Frame2D) -> bool:
         """Whether the polyline ``points`` (floor frame, from the vehicle forward) passes a known branching point and
@@ -290,8 +332,63 @@ class BranchChooser:
         return any(vector_length(junction.position - position) <= JUNCTION_PASS_M for junction in self.junctions)
 
 
+def _straight_off(branch: Branch) -> float:
+    """How far off straight on a branch lies (rad): over the longer base where it was measured."""
+    return branch.angle_rad if branch.straight_off_rad is None else branch.straight_off_rad
+
+
+def _ways_on(point: BranchingPoint, came: np.ndarray | None, width_m: float | None) -> list[int]:
+    """The branches of ``point`` that may be taken: not one that turns back over the path ``came`` (floor frame, up
+    to the point): its point BACK_OVER_M along within BACK_OVER_WIDTHS of the line's width of that path (dashes of
+    8 cm at 1 m/s: at the end of a bend whose way on the graph lacked, the only long way out of a node was the bend
+    flown, 0.6 widths off it, and the default took it; a sharp hairpin's other leg, where its vertex reads as
+    a branching point, lies 0.9-1.7 widths off the leg flown). All of them if none is left."""
+    if came is None or len(came) < 2 or not width_m:
+        return list(range(len(point.branches)))
+    ways = []
+    for i, branch in enumerate(point.branches):
+        if abs(branch.angle_rad) > math.radians(BACK_MIN_DEG):
+            reach = min(BACK_OVER_M, branch.length_m)
+            probe = point.position + reach * np.array([math.cos(branch.direction_rad), math.sin(branch.direction_rad)])
+            if project(came, probe)[3] <= BACK_OVER_WIDTHS * width_m:
+                continue
+        ways.append(i)
+    return ways or list(range(len(point.branches)))
+
+
+def _came_to(remembered: np.ndarray | None, node: np.ndarray) -> np.ndarray | None:
+    """The remembered path (floor frame) up to where it passes ``node``, or up to the vehicle if it does not pass
+    within JUNCTION_PASS_M of it (beyond the node the memory may come back: a hairpin's other leg)."""
+    if remembered is None or len(remembered) < 2:
+        return None
+    i, _, nearest, distance = project(remembered, node)
+    if distance > JUNCTION_PASS_M:
+        i, _, nearest, _ = project(remembered, np.zeros(2))
+    return np.vstack([remembered[:i + 1], nearest[None, :]])
+
+
+def _offers_a_choice(point: BranchingPoint, ways: list[int]) -> bool:
+    """Whether two of the ways on from ``point`` go different ways. Where a join across a dash gap lands beside a
+    dash's end, the graph has a node whose second way is a stub of 4-11 cm turning back (125-177 degrees) or a few
+    centimetres of the same line beside the first (2-11 degrees apart at the node, or 2-7 by the longer base).
+    Real forks read 25 degrees apart or more by both, a T's arms about 90; a way back that is longer, or leaves
+    the view, may be a line merging from behind."""
+    onward = [branch for branch in (point.branches[i] for i in ways)
+              if not (abs(branch.angle_rad) > math.radians(BACK_MIN_DEG) and branch.length_m < BACK_STUB_M
+                      and not branch.runs_out_of_view)]
+    return any(abs(_wrap(a.angle_rad - b.angle_rad)) > math.radians(SAME_WAY_DEG)
+               and abs(_straight_off(a) - _straight_off(b)) > math.radians(SAME_WAY_DEG)
+               for k, a in enumerate(onward) for b in onward[k + 1:])
+
+
+BACK_MIN_DEG = 120.0  # a way on that turns further than this from the way in goes back ...
+BACK_STUB_M = 0.15  # ... and one that ends within this is a stub of the graph, not a line (no choice)
+BACK_OVER_M = 0.15  # ... and one whose point this far along lies on the path flown ...
+BACK_OVER_WIDTHS = 0.75  # ... within this many line widths goes back along it
+SAME_WAY_DEG = 15.0  # two ways on this near in direction (at the node, or by the longer base) are one
 ONWARD_MAX_DEG = 75.0  # a way not taken that turns off further than this is not held against the choice
 JUNCTION_DRIFT_M = 0.05  # a known branching point follows a match this near (a node's place jitters by 1-3 cm)
+SAME_PLACE_FLOWN_M = 1.5  # a branching point near a known one met within this flight distance is that one
 JUNCTION_PASS_M = 0.15  # a path this near a known branching point passes it (a trace may start on a branch beside it)
 BEYOND_M = 0.25  # where a path goes from a branching point: its bearing there from the point this far beyond
 BEYOND_MIN_M = 0.1  # ... told when at least this much of the path is left beyond the point
@@ -348,6 +445,7 @@ class RouteTracker:
     def update(self, view: BirdsEye, pose: CapturePose, stamp_ns: int) -> RouteResult:
         frame = Frame2D(pose)
         self.chooser.forget_old(stamp_ns)
+        self.chooser.move_to(frame, pose.has_odometry)
         memory = self._memory if pose.has_odometry else None
         if memory is not None and not 0 <= stamp_ns - memory.seen_ns <= round(self.params.memory_s * NS_PER_S):
             memory = self._memory = None
@@ -365,7 +463,8 @@ class RouteTracker:
         decisions: list[Decision] = []
 
         def choose(point: BranchingPoint) -> int | None:
-            return self.chooser.choose(point, frame, view, stamp_ns, decisions)
+            return self.chooser.choose(point, frame, view, stamp_ns, decisions, _came_to(remembered, point.position),
+                                       width)
 
         traced = (self._trace_from_memory(view, graph, remembered, choose, width, frame) if remembered is not None
                   else None)

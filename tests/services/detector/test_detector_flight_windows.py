@@ -166,3 +166,24 @@ def test_a_decided_dashed_t_stays_a_turn_when_the_view_cuts_its_stem() -> None:
 
 
 TURNED_LEFT_M = 0.2  # the bar's left arm: the path's far end 0.4-0.6 m to the left; straight on, within 0.1 m
+
+
+def test_a_slowly_parting_dashed_y_is_decided_once() -> None:
+    """dashed-y-plan-left-right (tests/data/tracks/) at 0.5 m/s: the route curves away from a dashed Y's straight
+    branch and both lines share one stripe for 0.35 m. The old code met a second node there from the other branch
+    and spent the plan's "right" on it (window frame 33), so the real second fork was flown by the default."""
+    choices = [choice for _, _, choice in replay("dashed-y-plan-left-right-v0.5-f225.npz") if choice]
+    assert choices == ["left"], choices
+
+
+def test_short_dashes_round_a_bend_are_not_flown_back() -> None:
+    """short-dash-s (tests/data/tracks/, 8 cm dashes) at 1.0 m/s: at the end of a bend whose way on the graph lacked,
+    a node's only long way out was the bend just flown, and the default (no straight way: the left-most) took it;
+    the vehicle flew back to the start. No path may turn back on itself."""
+    for i, (path, _, choice) in enumerate(replay("short-dash-s-v1-f130.npz")):
+        steps = np.diff(path, axis=0)
+        lengths = np.linalg.norm(steps, axis=1)
+        steps, lengths = steps[lengths > 1e-6], lengths[lengths > 1e-6]
+        cos = np.einsum("ij,ij->i", steps[:-1], steps[1:]) / (lengths[:-1] * lengths[1:])
+        assert len(cos) == 0 or cos.min() >= MIN_STEP_COS, f"frame {i}: the path turns back ({cos.min():.2f})"
+        assert choice != "left", f"frame {i}: a choice of the left-most way on a track without junctions"
