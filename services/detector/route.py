@@ -200,10 +200,8 @@ class BranchChooser:
         if not has_odometry:
             self._travelled_m = self._last_origin = None
             return
-        if self._last_origin is not None and self._travelled_m is not None:
-            self._travelled_m += vector_length(frame.origin - self._last_origin)
-        else:
-            self._travelled_m = 0.0
+        step = 0.0 if self._last_origin is None else vector_length(frame.origin - self._last_origin)
+        self._travelled_m = (self._travelled_m or 0.0) + step
         self._last_origin = frame.origin.copy()
 
     def forget_old(self, stamp_ns: int) -> None:
@@ -211,9 +209,10 @@ class BranchChooser:
         self.junctions = [j for j in self.junctions if 0 <= stamp_ns - j.seen_ns <= limit]
 
     def choose(self, point: BranchingPoint, frame: Frame2D, view: BirdsEye, stamp_ns: int,
-               decisions: list[Decision], came: np.ndarray | None = None, width_m: float | None = None) -> int | None:
-        """The branch to take at ``point`` (floor frame), or None while it cannot be decided yet. ``came``: the path
-        flown to it (floor frame), if known; ``width_m``: the line's width, if known."""
+               decisions: list[Decision], remembered: np.ndarray | None = None,
+               width_m: float | None = None) -> int | None:
+        """The branch to take at ``point`` (floor frame), or None while it cannot be decided yet. ``remembered``: the
+        remembered path (floor frame, from behind the vehicle), if any; ``width_m``: the line's width, if known."""
         params = self.params
         position = frame.to_world(point.position)[0]
         incoming = _wrap(point.incoming_rad + frame.yaw)
@@ -239,7 +238,7 @@ class BranchChooser:
                         and vector_length(junction.position - position) <= JUNCTION_PASS_M):
                     junction.seen_ns = stamp_ns
                     return _closest(point, junction.chosen_rad - frame.yaw)
-        ways = _ways_on(point, came, width_m)
+        ways = _ways_on(point, remembered, width_m)
         # A false branching point of dashed paint is no choice: it takes the default's way and uses up no plan
         # entry, but is remembered like a choice (so that its way holds in the following frames).
         real = _offers_a_choice(point, ways)
@@ -268,22 +267,18 @@ class BranchChooser:
         angles = [branch.angle_rad for branch in point.branches]
         log.debug("branching point at %s: branch angles %s deg", point.position.round(2),
                   [round(math.degrees(a)) for a in angles])
-        offs = [_straight_off(branch) for branch in point.branches]
-        straightest = min(ways, key=lambda i: abs(offs[i]))
-        has_straight = abs(offs[straightest]) <= math.radians(self.params.straight_deg)
-        leftmost = max(ways, key=lambda i: angles[i])
-        rightmost = min(ways, key=lambda i: angles[i])
         plan = self.params.route_plan
         if self._plan_used < len(plan):
             wanted = plan[self._plan_used]
             self._plan_used += 0 if peek else 1
             if wanted == "left":
-                return leftmost, "left"
+                return max(ways, key=lambda i: angles[i]), "left"
             if wanted == "right":
-                return rightmost, "right"
-            if not has_straight and not peek:
+                return min(ways, key=lambda i: angles[i]), "right"
+            straightest, off = self._straightest(point, ways)
+            if abs(off) > math.radians(self.params.straight_deg) and not peek:
                 log.warning("branching point %d: the route plan says straight; the straightest branch is %.0f deg "
-                            "off", self.count + 1, math.degrees(offs[straightest]))
+                            "off", self.count + 1, math.degrees(off))
             return straightest, "straight"
         if not self._said_default and not peek:
             self._said_default = True
@@ -293,10 +288,17 @@ class BranchChooser:
 
     def _default(self, point: BranchingPoint, ways: list[int]) -> tuple[int, str]:
         """Without a plan: straight where a way goes straight on, else the left-most."""
-        straightest = min(ways, key=lambda i: abs(_straight_off(point.branches[i])))
-        if abs(_straight_off(point.branches[straightest])) <= math.radians(self.params.straight_deg):
+        straightest, off = self._straightest(point, ways)
+        if abs(off) <= math.radians(self.params.straight_deg):
             return straightest, "straight"
         return max(ways, key=lambda i: point.branches[i].angle_rad), "left"
+
+    @staticmethod
+    def _straightest(point: BranchingPoint, ways: list[int]) -> tuple[int, float]:
+        """The way among ``ways`` nearest straight on, and how far off it lies (rad)."""
+        offs = {i: _straight_off(point.branches[i]) for i in ways}
+        straightest = min(ways, key=lambda i: abs(offs[i]))
+        return straightest, offs[straightest]
 
     def leaves_against_a_choice(self, points: np.ndarray, frame: Frame2D) -> bool:
         """Whether the polyline ``points`` (floor frame, from the vehicle forward) passes a known branching point and
@@ -337,17 +339,20 @@ def _straight_off(branch: Branch) -> float:
     return branch.angle_rad if branch.straight_off_rad is None else branch.straight_off_rad
 
 
-def _ways_on(point: BranchingPoint, came: np.ndarray | None, width_m: float | None) -> list[int]:
-    """The branches of ``point`` that may be taken: not one that turns back over the path ``came`` (floor frame, up
-    to the point): its point BACK_OVER_M along within BACK_OVER_WIDTHS of the line's width of that path (dashes of
+def _ways_on(point: BranchingPoint, remembered: np.ndarray | None, width_m: float | None) -> list[int]:
+    """The branches of ``point`` that may be taken: not one that turns back over the path flown to it (the
+    ``remembered`` path up to the point, ``_came_to``): its point BACK_OVER_M along within BACK_OVER_WIDTHS of the
+    line's width of that path (dashes of
     8 cm at 1 m/s: at the end of a bend whose way on the graph lacked, the only long way out of a node was the bend
     flown, 0.6 widths off it, and the default took it; a sharp hairpin's other leg, where its vertex reads as
     a branching point, lies 0.9-1.7 widths off the leg flown). All of them if none is left."""
-    if came is None or len(came) < 2 or not width_m:
+    back = [abs(branch.angle_rad) > math.radians(BACK_MIN_DEG) for branch in point.branches]
+    came = _came_to(remembered, point.position) if any(back) and width_m else None  # most points: none turns back
+    if came is None:
         return list(range(len(point.branches)))
     ways = []
     for i, branch in enumerate(point.branches):
-        if abs(branch.angle_rad) > math.radians(BACK_MIN_DEG):
+        if back[i]:
             reach = min(BACK_OVER_M, branch.length_m)
             probe = point.position + reach * np.array([math.cos(branch.direction_rad), math.sin(branch.direction_rad)])
             if project(came, probe)[3] <= BACK_OVER_WIDTHS * width_m:
@@ -463,8 +468,7 @@ class RouteTracker:
         decisions: list[Decision] = []
 
         def choose(point: BranchingPoint) -> int | None:
-            return self.chooser.choose(point, frame, view, stamp_ns, decisions, _came_to(remembered, point.position),
-                                       width)
+            return self.chooser.choose(point, frame, view, stamp_ns, decisions, remembered, width)
 
         traced = (self._trace_from_memory(view, graph, remembered, choose, width, frame) if remembered is not None
                   else None)

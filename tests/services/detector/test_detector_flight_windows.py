@@ -48,13 +48,18 @@ def test_the_path_goes_on_where_the_flight_took_it_for_an_end(name: str) -> None
         assert [choice for _, _, choice in frames if choice] == ["left"], "the T is decided once, left (its plan)"
 
 
+def step_turns(path: np.ndarray) -> tuple[np.ndarray, float]:
+    """The cosines of the turns from one step of ``path`` to the next (steps of no length left out), and its length."""
+    steps = np.diff(path, axis=0)
+    lengths = np.linalg.norm(steps, axis=1)
+    steps, lengths = steps[lengths > 1e-6], lengths[lengths > 1e-6]
+    return np.einsum("ij,ij->i", steps[:-1], steps[1:]) / (lengths[:-1] * lengths[1:]), float(lengths.sum())
+
+
 def test_a_curve_leaving_by_the_side_border_does_not_double_back() -> None:
     for i, (path, end, _) in enumerate(replay("sbend-4-v0.5-f470.npz")):
-        steps = np.diff(path, axis=0)
-        lengths = np.linalg.norm(steps, axis=1)
-        steps, lengths = steps[lengths > 1e-6], lengths[lengths > 1e-6]
-        cos = np.einsum("ij,ij->i", steps[:-1], steps[1:]) / (lengths[:-1] * lengths[1:])
-        assert lengths.sum() <= MAX_PATH_M, f"frame {i}: a path of {lengths.sum():.2f} m"
+        cos, length = step_turns(path)
+        assert length <= MAX_PATH_M, f"frame {i}: a path of {length:.2f} m"
         assert len(cos) == 0 or cos.min() >= MIN_STEP_COS, f"frame {i}: the path turns back ({cos.min():.2f})"
         assert end != "end", f"frame {i}: end"
 
@@ -181,9 +186,6 @@ def test_short_dashes_round_a_bend_are_not_flown_back() -> None:
     a node's only long way out was the bend just flown, and the default (no straight way: the left-most) took it;
     the vehicle flew back to the start. No path may turn back on itself."""
     for i, (path, _, choice) in enumerate(replay("short-dash-s-v1-f130.npz")):
-        steps = np.diff(path, axis=0)
-        lengths = np.linalg.norm(steps, axis=1)
-        steps, lengths = steps[lengths > 1e-6], lengths[lengths > 1e-6]
-        cos = np.einsum("ij,ij->i", steps[:-1], steps[1:]) / (lengths[:-1] * lengths[1:])
+        cos, _ = step_turns(path)
         assert len(cos) == 0 or cos.min() >= MIN_STEP_COS, f"frame {i}: the path turns back ({cos.min():.2f})"
         assert choice != "left", f"frame {i}: a choice of the left-most way on a track without junctions"

@@ -116,9 +116,9 @@ def point(x_m: float, *ways: Branch, y_m: float = 0.0, incoming_deg: float = 0.0
     return BranchingPoint(np.array([x_m, y_m]), math.radians(incoming_deg), ways)
 
 
-def choose(chooser: BranchChooser, at: BranchingPoint, decisions: list, came: np.ndarray | None = None,
+def choose(chooser: BranchChooser, at: BranchingPoint, decisions: list, remembered: np.ndarray | None = None,
            width_m: float | None = None) -> int | None:
-    return chooser.choose(at, Frame2D(AT_ORIGIN), SEEN_VIEW, 1, decisions, came, width_m)
+    return chooser.choose(at, Frame2D(AT_ORIGIN), SEEN_VIEW, 1, decisions, remembered, width_m)
 
 
 def test_a_real_fork_uses_up_a_plan_entry() -> None:
